@@ -1,0 +1,544 @@
+//! The NEAT network phenotype (SPEC §8): a plain description that a wire
+//! message can carry, validated into a compiled network.
+//!
+//! Update semantics, once per step: nodes are updated in a fixed order. The
+//! order comes from a depth-first search from the input and bias nodes (then
+//! from any node not yet reached), visiting nodes in ascending id and each
+//! node's outgoing links in ascending target id. Links the search finds
+//! closing a cycle (back edges, self-loops included) carry the value their
+//! source had at the *previous* step; every other link carries the value of
+//! *this* step. Non-input nodes are then updated in a topological order of the
+//! forward links (ties by ascending id), in place: a back edge's source always
+//! comes after its target in that order, so reading the array in place gives
+//! exactly those semantics.
+//!
+//! Hidden and output nodes use NEAT's steepened sigmoid `1/(1 + e^(-4.9 z))`.
+//! The `i`-th input node in ascending id order reads input `i`; outputs are
+//! likewise taken in ascending id order. A bias node reads 1.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use serde::{Deserialize, Serialize};
+
+/// The role of a node gene.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum NeatNodeKind {
+    Input,
+    Bias,
+    Hidden,
+    Output,
+}
+
+/// A node of a [`NeatNetworkDesc`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NeatNode {
+    pub id: u32,
+    pub kind: NeatNodeKind,
+}
+
+/// A link of a [`NeatNetworkDesc`]; disabled links are ignored.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct NeatLink {
+    pub from: u32,
+    pub to: u32,
+    pub weight: f64,
+    pub enabled: bool,
+}
+
+/// A NEAT network as plain data: what a NEAT genome exports and what a
+/// worker receives.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct NeatNetworkDesc {
+    pub nodes: Vec<NeatNode>,
+    pub links: Vec<NeatLink>,
+}
+
+/// Size caps, so that a hostile or broken description cannot exhaust memory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NeatLimits {
+    pub max_nodes: usize,
+    pub max_links: usize,
+}
+
+impl Default for NeatLimits {
+    fn default() -> Self {
+        Self {
+            max_nodes: 10_000,
+            max_links: 100_000,
+        }
+    }
+}
+
+/// Why a description was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum NetError {
+    #[error("neat network has {got} nodes, over the cap of {cap}")]
+    TooManyNodes { got: usize, cap: usize },
+    #[error("neat network has {got} links, over the cap of {cap}")]
+    TooManyLinks { got: usize, cap: usize },
+    #[error("neat network: duplicate node id {0}")]
+    DuplicateNode(u32),
+    #[error("neat network: link {index} refers to unknown node {node}")]
+    DanglingLink { index: usize, node: u32 },
+    #[error("neat network: link {index} ends at input or bias node {node}")]
+    LinkIntoInput { index: usize, node: u32 },
+    #[error("neat network: links {first} and {second} both join {from} -> {to}")]
+    DuplicateLink {
+        first: usize,
+        second: usize,
+        from: u32,
+        to: u32,
+    },
+    #[error("neat network: link {index} has non-finite weight {weight}")]
+    NonFiniteWeight { index: usize, weight: f64 },
+    #[error("neat network has {got} input nodes, expected {expected}")]
+    WrongInputs { got: usize, expected: usize },
+    #[error("neat network has {got} output nodes, expected {expected}")]
+    WrongOutputs { got: usize, expected: usize },
+    #[error("neat network has {0} bias nodes, at most 1 is allowed")]
+    TooManyBias(usize),
+}
+
+/// A validated, compiled NEAT network with its activation state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NeatNetwork {
+    /// Dense node index of each input, in input order.
+    inputs: Vec<u32>,
+    /// Dense index of the bias node, if any.
+    bias: Option<u32>,
+    /// Dense node index of each output, in output order.
+    outputs: Vec<u32>,
+    /// Non-input nodes in update order.
+    order: Vec<u32>,
+    /// `incoming[k]..incoming[k+1]` indexes `sources`/`weights` for `order[k]`.
+    incoming: Vec<u32>,
+    sources: Vec<u32>,
+    weights: Vec<f32>,
+    /// Node values: this step's for updated nodes, the previous step's for the
+    /// rest.
+    values: Vec<f32>,
+    hidden: usize,
+}
+
+/// NEAT's steepened sigmoid.
+#[inline]
+pub fn steepened_sigmoid(z: f32) -> f32 {
+    1.0 / (1.0 + (-4.9 * z).exp())
+}
+
+impl NeatNetwork {
+    /// Validate `desc` (ids, references, weights, sizes, input and output
+    /// counts) and compile it.
+    pub fn from_desc(
+        desc: &NeatNetworkDesc,
+        n_inputs: usize,
+        n_outputs: usize,
+        limits: &NeatLimits,
+    ) -> Result<Self, NetError> {
+        if desc.nodes.len() > limits.max_nodes {
+            return Err(NetError::TooManyNodes {
+                got: desc.nodes.len(),
+                cap: limits.max_nodes,
+            });
+        }
+        if desc.links.len() > limits.max_links {
+            return Err(NetError::TooManyLinks {
+                got: desc.links.len(),
+                cap: limits.max_links,
+            });
+        }
+        // Dense indices in ascending id order.
+        let mut by_id: BTreeMap<u32, NeatNodeKind> = BTreeMap::new();
+        for node in &desc.nodes {
+            if by_id.insert(node.id, node.kind).is_some() {
+                return Err(NetError::DuplicateNode(node.id));
+            }
+        }
+        let index: BTreeMap<u32, u32> = by_id
+            .keys()
+            .enumerate()
+            .map(|(i, &id)| (id, i as u32))
+            .collect();
+        let kinds: Vec<NeatNodeKind> = by_id.values().copied().collect();
+        let of_kind = |k: NeatNodeKind| -> Vec<u32> {
+            (0..kinds.len() as u32)
+                .filter(|&i| kinds[i as usize] == k)
+                .collect()
+        };
+        let inputs = of_kind(NeatNodeKind::Input);
+        let outputs = of_kind(NeatNodeKind::Output);
+        let biases = of_kind(NeatNodeKind::Bias);
+        if inputs.len() != n_inputs {
+            return Err(NetError::WrongInputs {
+                got: inputs.len(),
+                expected: n_inputs,
+            });
+        }
+        if outputs.len() != n_outputs {
+            return Err(NetError::WrongOutputs {
+                got: outputs.len(),
+                expected: n_outputs,
+            });
+        }
+        if biases.len() > 1 {
+            return Err(NetError::TooManyBias(biases.len()));
+        }
+        let n = kinds.len();
+
+        // Enabled links, validated.
+        let mut seen: BTreeMap<(u32, u32), usize> = BTreeMap::new();
+        let mut out_links: Vec<Vec<(u32, usize)>> = vec![Vec::new(); n];
+        let mut enabled: Vec<(u32, u32, f32, usize)> = Vec::new();
+        for (i, link) in desc.links.iter().enumerate() {
+            let from = *index.get(&link.from).ok_or(NetError::DanglingLink {
+                index: i,
+                node: link.from,
+            })?;
+            let to = *index.get(&link.to).ok_or(NetError::DanglingLink {
+                index: i,
+                node: link.to,
+            })?;
+            if !link.weight.is_finite() {
+                return Err(NetError::NonFiniteWeight {
+                    index: i,
+                    weight: link.weight,
+                });
+            }
+            if matches!(kinds[to as usize], NeatNodeKind::Input | NeatNodeKind::Bias) {
+                return Err(NetError::LinkIntoInput {
+                    index: i,
+                    node: link.to,
+                });
+            }
+            if let Some(&first) = seen.get(&(link.from, link.to)) {
+                return Err(NetError::DuplicateLink {
+                    first,
+                    second: i,
+                    from: link.from,
+                    to: link.to,
+                });
+            }
+            seen.insert((link.from, link.to), i);
+            if link.enabled {
+                out_links[from as usize].push((to, enabled.len()));
+                enabled.push((from, to, link.weight as f32, i));
+            }
+        }
+        for list in &mut out_links {
+            list.sort_unstable();
+        }
+
+        // Depth-first search classifying back edges (iterative: no recursion
+        // limit on deep genomes).
+        let mut back = vec![false; enabled.len()];
+        let mut state = vec![0u8; n]; // 0 new, 1 on stack, 2 done
+        let roots: Vec<u32> = inputs
+            .iter()
+            .chain(biases.iter())
+            .copied()
+            .chain(0..n as u32)
+            .collect();
+        for root in roots {
+            if state[root as usize] != 0 {
+                continue;
+            }
+            let mut stack: Vec<(u32, usize)> = vec![(root, 0)];
+            state[root as usize] = 1;
+            while let Some(&mut (node, ref mut next)) = stack.last_mut() {
+                if let Some(&(to, link)) = out_links[node as usize].get(*next) {
+                    *next += 1;
+                    match state[to as usize] {
+                        0 => {
+                            state[to as usize] = 1;
+                            stack.push((to, 0));
+                        }
+                        1 => back[link] = true,
+                        _ => {}
+                    }
+                } else {
+                    state[node as usize] = 2;
+                    stack.pop();
+                }
+            }
+        }
+
+        // Kahn's algorithm over forward links, smallest index first.
+        let mut indegree = vec![0usize; n];
+        for (k, &(_, to, _, _)) in enabled.iter().enumerate() {
+            if !back[k] {
+                indegree[to as usize] += 1;
+            }
+        }
+        let mut ready: BTreeSet<u32> = (0..n as u32)
+            .filter(|&i| indegree[i as usize] == 0)
+            .collect();
+        let mut topo = Vec::with_capacity(n);
+        while let Some(node) = ready.pop_first() {
+            topo.push(node);
+            for &(to, link) in &out_links[node as usize] {
+                if !back[link] {
+                    indegree[to as usize] -= 1;
+                    if indegree[to as usize] == 0 {
+                        ready.insert(to);
+                    }
+                }
+            }
+        }
+        debug_assert_eq!(topo.len(), n, "forward links form a DAG");
+
+        let mut incoming_of: Vec<Vec<(u32, f32)>> = vec![Vec::new(); n];
+        for &(from, to, w, _) in &enabled {
+            incoming_of[to as usize].push((from, w));
+        }
+        let order: Vec<u32> = topo
+            .into_iter()
+            .filter(|&i| {
+                matches!(
+                    kinds[i as usize],
+                    NeatNodeKind::Hidden | NeatNodeKind::Output
+                )
+            })
+            .collect();
+        let mut incoming = Vec::with_capacity(order.len() + 1);
+        let mut sources = Vec::new();
+        let mut weights = Vec::new();
+        incoming.push(0);
+        for &node in &order {
+            for &(from, w) in &incoming_of[node as usize] {
+                sources.push(from);
+                weights.push(w);
+            }
+            incoming.push(sources.len() as u32);
+        }
+        let hidden = kinds.iter().filter(|k| **k == NeatNodeKind::Hidden).count();
+        Ok(Self {
+            inputs,
+            bias: biases.first().copied(),
+            outputs,
+            order,
+            incoming,
+            sources,
+            weights,
+            values: vec![0.0; n],
+            hidden,
+        })
+    }
+
+    /// Zero every node's value (the state at the start of an epoch).
+    pub fn reset(&mut self) {
+        self.values.iter_mut().for_each(|v| *v = 0.0);
+    }
+
+    /// One update step: read `inputs`, update every node once, write the
+    /// outputs (each in `[0, 1]`).
+    pub fn step(&mut self, inputs: &[f32], outputs: &mut [f32]) {
+        debug_assert_eq!(inputs.len(), self.inputs.len());
+        debug_assert_eq!(outputs.len(), self.outputs.len());
+        for (&node, &x) in self.inputs.iter().zip(inputs) {
+            self.values[node as usize] = x;
+        }
+        if let Some(b) = self.bias {
+            self.values[b as usize] = 1.0;
+        }
+        for (k, &node) in self.order.iter().enumerate() {
+            let (lo, hi) = (self.incoming[k] as usize, self.incoming[k + 1] as usize);
+            let mut z = 0.0f32;
+            for j in lo..hi {
+                z += self.weights[j] * self.values[self.sources[j] as usize];
+            }
+            self.values[node as usize] = steepened_sigmoid(z);
+        }
+        for (o, &node) in outputs.iter_mut().zip(&self.outputs) {
+            *o = self.values[node as usize];
+        }
+    }
+
+    /// Number of hidden nodes.
+    pub fn hidden_nodes(&self) -> usize {
+        self.hidden
+    }
+
+    /// Number of enabled links.
+    pub fn enabled_links(&self) -> usize {
+        self.weights.len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn node(id: u32, kind: NeatNodeKind) -> NeatNode {
+        NeatNode { id, kind }
+    }
+    fn link(from: u32, to: u32, weight: f64) -> NeatLink {
+        NeatLink {
+            from,
+            to,
+            weight,
+            enabled: true,
+        }
+    }
+    fn sig(z: f32) -> f32 {
+        steepened_sigmoid(z)
+    }
+
+    #[test]
+    fn feedforward_chain_carries_this_steps_values() {
+        // in(0) -> h(2) -> out(1): the output sees this step's input.
+        let desc = NeatNetworkDesc {
+            nodes: vec![
+                node(0, NeatNodeKind::Input),
+                node(1, NeatNodeKind::Output),
+                node(2, NeatNodeKind::Hidden),
+            ],
+            links: vec![link(0, 2, 1.0), link(2, 1, 2.0)],
+        };
+        let mut net = NeatNetwork::from_desc(&desc, 1, 1, &NeatLimits::default()).unwrap();
+        let mut out = [0.0];
+        net.step(&[0.5], &mut out);
+        assert_eq!(out[0], sig(2.0 * sig(0.5)));
+    }
+
+    #[test]
+    fn recurrent_link_carries_previous_steps_value() {
+        // in(0) -> h(2) -> out(1), and out(1) -> h(2) closes a cycle: h sees
+        // the output of the previous step (0 at the first step).
+        let desc = NeatNetworkDesc {
+            nodes: vec![
+                node(0, NeatNodeKind::Input),
+                node(1, NeatNodeKind::Output),
+                node(2, NeatNodeKind::Hidden),
+            ],
+            links: vec![link(0, 2, 1.0), link(2, 1, 1.0), link(1, 2, 3.0)],
+        };
+        let mut net = NeatNetwork::from_desc(&desc, 1, 1, &NeatLimits::default()).unwrap();
+        let mut out = [0.0];
+        net.step(&[1.0], &mut out);
+        let h1 = sig(1.0);
+        let o1 = sig(h1);
+        assert_eq!(out[0], o1);
+        net.step(&[1.0], &mut out);
+        let h2 = sig(1.0 + 3.0 * o1);
+        assert_eq!(out[0], sig(h2));
+        net.reset();
+        net.step(&[1.0], &mut out);
+        assert_eq!(out[0], o1, "reset clears the recurrent state");
+    }
+
+    #[test]
+    fn self_loop_carries_previous_value() {
+        let desc = NeatNetworkDesc {
+            nodes: vec![node(0, NeatNodeKind::Input), node(1, NeatNodeKind::Output)],
+            links: vec![link(0, 1, 1.0), link(1, 1, -2.0)],
+        };
+        let mut net = NeatNetwork::from_desc(&desc, 1, 1, &NeatLimits::default()).unwrap();
+        let mut out = [0.0];
+        net.step(&[0.25], &mut out);
+        let o1 = sig(0.25);
+        assert_eq!(out[0], o1);
+        net.step(&[0.25], &mut out);
+        assert_eq!(out[0], sig(0.25 - 2.0 * o1));
+    }
+
+    #[test]
+    fn bias_reads_one_and_disabled_links_are_ignored() {
+        let desc = NeatNetworkDesc {
+            nodes: vec![
+                node(0, NeatNodeKind::Input),
+                node(1, NeatNodeKind::Bias),
+                node(2, NeatNodeKind::Output),
+            ],
+            links: vec![
+                link(1, 2, 0.5),
+                NeatLink {
+                    from: 0,
+                    to: 2,
+                    weight: 100.0,
+                    enabled: false,
+                },
+            ],
+        };
+        let mut net = NeatNetwork::from_desc(&desc, 1, 1, &NeatLimits::default()).unwrap();
+        let mut out = [0.0];
+        net.step(&[7.0], &mut out);
+        assert_eq!(out[0], sig(0.5));
+        assert_eq!(net.enabled_links(), 1);
+    }
+
+    #[test]
+    fn bad_descriptions_are_refused_by_name() {
+        let base = || NeatNetworkDesc {
+            nodes: vec![node(0, NeatNodeKind::Input), node(1, NeatNodeKind::Output)],
+            links: vec![link(0, 1, 1.0)],
+        };
+        let lim = NeatLimits::default();
+        let mut d = base();
+        d.nodes.push(node(1, NeatNodeKind::Hidden));
+        assert_eq!(
+            NeatNetwork::from_desc(&d, 1, 1, &lim),
+            Err(NetError::DuplicateNode(1))
+        );
+        let mut d = base();
+        d.links.push(link(0, 9, 1.0));
+        assert_eq!(
+            NeatNetwork::from_desc(&d, 1, 1, &lim),
+            Err(NetError::DanglingLink { index: 1, node: 9 })
+        );
+        let mut d = base();
+        d.links[0].weight = f64::NAN;
+        assert!(matches!(
+            NeatNetwork::from_desc(&d, 1, 1, &lim),
+            Err(NetError::NonFiniteWeight { index: 0, .. })
+        ));
+        let mut d = base();
+        d.links.push(link(1, 0, 1.0));
+        assert_eq!(
+            NeatNetwork::from_desc(&d, 1, 1, &lim),
+            Err(NetError::LinkIntoInput { index: 1, node: 0 })
+        );
+        let mut d = base();
+        d.links.push(link(0, 1, 2.0));
+        assert!(matches!(
+            NeatNetwork::from_desc(&d, 1, 1, &lim),
+            Err(NetError::DuplicateLink {
+                first: 0,
+                second: 1,
+                ..
+            })
+        ));
+        assert_eq!(
+            NeatNetwork::from_desc(&base(), 2, 1, &lim),
+            Err(NetError::WrongInputs {
+                got: 1,
+                expected: 2
+            })
+        );
+        let small = NeatLimits {
+            max_nodes: 1,
+            max_links: 10,
+        };
+        assert_eq!(
+            NeatNetwork::from_desc(&base(), 1, 1, &small),
+            Err(NetError::TooManyNodes { got: 2, cap: 1 })
+        );
+    }
+
+    #[test]
+    fn inputs_and_outputs_follow_ascending_id() {
+        // Inputs 5 and 3: input 0 is node 3. Outputs 9 and 7: output 0 is 7.
+        let desc = NeatNetworkDesc {
+            nodes: vec![
+                node(5, NeatNodeKind::Input),
+                node(3, NeatNodeKind::Input),
+                node(9, NeatNodeKind::Output),
+                node(7, NeatNodeKind::Output),
+            ],
+            links: vec![link(3, 7, 1.0), link(5, 9, -1.0)],
+        };
+        let mut net = NeatNetwork::from_desc(&desc, 2, 2, &NeatLimits::default()).unwrap();
+        let mut out = [0.0; 2];
+        net.step(&[0.2, 0.9], &mut out);
+        assert_eq!(out, [sig(0.2), sig(-0.9)]);
+    }
+}

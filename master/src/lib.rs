@@ -1,0 +1,8 @@
+//! # master
+//!
+//! The master process of the Tolman-maze evaluation cluster: the optimisers
+//! (CMA-ES and NEAT behind one ask/tell trait, [`optim::Optimizer`]), the
+//! Vickrey fitness-thresholding transform, and (as they land) the generation
+//! loop, the farm of workers and the command-line interface.
+
+pub mod optim;
