@@ -3,6 +3,7 @@
 //! The stochastic Tolman maze experiment as a pure, synchronous, seeded
 //! library (no I/O, no async, no global state).
 
+pub mod controller;
 pub mod genome;
 pub mod neat_net;
 

@@ -1,0 +1,1 @@
+//! A fast, deterministic `tanh` in pure `f32` arithmetic. (In progress.)
