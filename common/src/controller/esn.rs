@@ -36,8 +36,9 @@ pub struct Reservoir {
     /// Reservoir size `N`.
     pub n: usize,
     /// Non-zero entries of `W` as (row, column, value), sorted by row then
-    /// column.
-    pub w: Vec<(u32, u32, f32)>,
+    /// column. Canonical values are `f64` (the spectral radius holds for
+    /// them); the hot path computes with their `f32` rounding.
+    pub w: Vec<(u32, u32, f64)>,
     /// `W_in`, row-major N x 8.
-    pub w_in: Vec<f32>,
+    pub w_in: Vec<f64>,
 }
