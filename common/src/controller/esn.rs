@@ -1,6 +1,50 @@
-//! The Echo State Network (SPEC §8). (Implementation in progress.)
+//! The Echo State Network (SPEC §8).
+//!
+//! `x(0) = 0`; `x(t) = tanh(W_in s(t) + W x(t-1))`; `o(t) = tanh(W_out x(t))`
+//! (plus, with direct links, `W_d s(t) + b` inside the output `tanh`).
+//!
+//! **Reservoir** ([`Reservoir::generate`]): `W` is `N x N`, each entry non-zero
+//! with probability `ρ`, value `±a` with equal probability, `a` set so that
+//! the spectral radius of `W` (in `f64`, computed with nalgebra's real Schur
+//! decomposition) is `α`. `W_in` is `N x 8`, dense, uniform in `[-1, 1)`
+//! times the input scaling. Both are drawn once per run by the master.
+//!
+//! **Genome** (`2N` reals, `2N + 18` with direct links):
+//!
+//! | slice               | meaning                                             |
+//! |---------------------|-----------------------------------------------------|
+//! | `[0, 2N)`           | `W_out`, row-major `2 x N`: `W_out[o][j]` at `N·o + j` |
+//! | `[2N, 2N + 16)`     | direct links `W_d`, row-major `2 x 8`: `W_d[o][k]` at `2N + 8o + k` |
+//! | `[2N + 16, 2N + 18)`| output biases `b[o]` (left, right)                  |
+//!
+//! **Arithmetic** (all `f32`, each `*` and `+` rounded separately, no FMA; the
+//! order a lane version running `K` epochs side by side must keep per lane):
+//! - reservoir unit `i`: `acc = 0`; `acc += W_in[i][k]·s[k]` for `k = 0..8`;
+//!   then `acc += W[i][j]·x(t-1)[j]` over the non-zeros of row `i` in
+//!   ascending column `j`; `x(t)[i] = tanh(acc)` ([`super::tanh::tanh`]);
+//! - output `o`: `acc = 0`; `acc += W_out[o][j]·x(t)[j]` for `j = 0..N`;
+//!   with direct links, then `acc += W_d[o][k]·s[k]` for `k = 0..8` and
+//!   `acc += b[o]`; `wheel[o] = tanh(acc)`.
+//!
+//! The hot path stores `W` as CSR (`row_ptr`, `cols`, `vals`) with the `f32`
+//! rounding of the canonical `f64` values, and `W_in` row-major `N x 8`. A
+//! lane version keeps this matrix layout and makes the state `[N][K]`, so
+//! each non-zero is one broadcast multiply-add over `K` lanes.
 
+use nalgebra::DMatrix;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+
+use super::tanh::{tanh, tanh_in_place};
+use super::{dense_f32, Controller, ControllerError, ControllerSpecError, N_SENSORS, N_WHEELS};
+
+/// Largest accepted reservoir size `N`.
+pub const MAX_RESERVOIR: usize = 1000;
+/// Reservoir draws tried before [`ControllerError::DegenerateReservoir`].
+pub const MAX_DRAWS: u32 = 64;
+/// Genes added by direct links: `W_d` (2 x 8) and 2 biases.
+pub const DIRECT_LINK_GENES: usize = N_WHEELS * N_SENSORS + N_WHEELS;
 
 /// ESN architecture.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -30,6 +74,48 @@ impl Default for EsnSpec {
     }
 }
 
+impl EsnSpec {
+    /// `2N`, plus 18 with direct links.
+    pub fn genome_len(&self) -> usize {
+        N_WHEELS * self.n
+            + if self.direct_links {
+                DIRECT_LINK_GENES
+            } else {
+                0
+            }
+    }
+
+    /// `n` in `1..=MAX_RESERVOIR`, `rho` in (0, 1], `alpha` finite and
+    /// positive, `input_scaling` finite and non-negative.
+    pub fn validate(&self) -> Result<(), ControllerSpecError> {
+        if self.n == 0 || self.n > MAX_RESERVOIR {
+            return Err(ControllerSpecError::new(
+                "n",
+                format!("must be in 1..={MAX_RESERVOIR}, got {}", self.n),
+            ));
+        }
+        if !(self.rho > 0.0 && self.rho <= 1.0) {
+            return Err(ControllerSpecError::new(
+                "rho",
+                format!("must be in (0, 1], got {}", self.rho),
+            ));
+        }
+        if !(self.alpha.is_finite() && self.alpha > 0.0) {
+            return Err(ControllerSpecError::new(
+                "alpha",
+                format!("must be finite and > 0, got {}", self.alpha),
+            ));
+        }
+        if !(self.input_scaling.is_finite() && self.input_scaling >= 0.0) {
+            return Err(ControllerSpecError::new(
+                "input_scaling",
+                format!("must be finite and >= 0, got {}", self.input_scaling),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The fixed part of an ESN, drawn once per run by the master.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Reservoir {
@@ -41,4 +127,552 @@ pub struct Reservoir {
     pub w: Vec<(u32, u32, f64)>,
     /// `W_in`, row-major N x 8.
     pub w_in: Vec<f64>,
+}
+
+impl Reservoir {
+    /// Draw `W` and `W_in` from `seed`.
+    ///
+    /// Rule: draw `d = 0, 1, ..` uses `ChaCha8Rng::seed_from_u64(seed)` on
+    /// stream `d`. In it, for each row `i` then column `j`, a uniform `u` in
+    /// `[0, 1)` makes the entry non-zero when `u < ρ`, and then a fair bit
+    /// gives its sign; after `W`, `W_in[i][k]` (row-major) is
+    /// `(2u - 1) · input_scaling`. The sign matrix `S` must have a non-zero
+    /// spectral radius: a draw whose support has no cycle (so `S` is
+    /// nilpotent) or whose computed radius is below 1/2 is discarded and
+    /// the next stream drawn. (A non-nilpotent integer matrix has spectral
+    /// radius at least 1: its non-zero eigenvalues are the roots of a monic
+    /// integer polynomial with a non-zero constant term.) Then
+    /// `a = α / ρ(S)` and `W = a·S`. After [`MAX_DRAWS`] discarded draws the
+    /// error is [`ControllerError::DegenerateReservoir`].
+    pub fn generate(spec: &EsnSpec, seed: u64) -> Result<Reservoir, ControllerError> {
+        spec.validate()?;
+        let n = spec.n;
+        for draw in 0..MAX_DRAWS {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            rng.set_stream(draw as u64);
+            let mut signs: Vec<(u32, u32, f64)> = Vec::new();
+            for i in 0..n {
+                for j in 0..n {
+                    let u: f64 = rng.random();
+                    if u < spec.rho {
+                        let s = if rng.random::<bool>() { 1.0 } else { -1.0 };
+                        signs.push((i as u32, j as u32, s));
+                    }
+                }
+            }
+            let w_in: Vec<f64> = (0..n * N_SENSORS)
+                .map(|_| (2.0 * rng.random::<f64>() - 1.0) * spec.input_scaling)
+                .collect();
+            if is_acyclic(n, &signs) {
+                continue;
+            }
+            let radius = spectral_radius(n, &signs)?;
+            if radius < 0.5 {
+                continue;
+            }
+            let a = spec.alpha / radius;
+            let w = signs.into_iter().map(|(i, j, s)| (i, j, s * a)).collect();
+            return Ok(Reservoir { n, w, w_in });
+        }
+        Err(ControllerError::DegenerateReservoir {
+            n,
+            rho: spec.rho,
+            attempts: MAX_DRAWS,
+        })
+    }
+
+    /// The spectral radius of `W` (its `f64` values), by nalgebra's Schur
+    /// decomposition.
+    pub fn spectral_radius(&self) -> Result<f64, ControllerError> {
+        spectral_radius(self.n, &self.w)
+    }
+
+    /// Worker-side check against the spec: `n` equal to `spec.n` and within
+    /// [`MAX_RESERVOIR`], `W_in` of `8N` values, at most `N²` entries of `W`
+    /// with indices below `N`, strictly sorted by (row, column), every value
+    /// finite and within the `f32` range.
+    pub fn validate(&self, spec: &EsnSpec) -> Result<(), ControllerError> {
+        let bad = |field: &str, message: String| ControllerError::InvalidContext {
+            field: format!("reservoir.{field}"),
+            message,
+        };
+        let n = self.n;
+        if n != spec.n {
+            return Err(bad("n", format!("is {n}, controller.n is {}", spec.n)));
+        }
+        if n == 0 || n > MAX_RESERVOIR {
+            return Err(bad("n", format!("must be in 1..={MAX_RESERVOIR}, got {n}")));
+        }
+        if self.w_in.len() != n * N_SENSORS {
+            return Err(bad(
+                "w_in",
+                format!(
+                    "has {} values, needs N x 8 = {}",
+                    self.w_in.len(),
+                    n * N_SENSORS
+                ),
+            ));
+        }
+        let fits = |v: f64| v.is_finite() && v.abs() <= f32::MAX as f64;
+        if let Some((k, v)) = self.w_in.iter().enumerate().find(|(_, v)| !fits(**v)) {
+            return Err(bad(
+                "w_in",
+                format!("value {k} ({v}) is not a finite f32-range number"),
+            ));
+        }
+        if self.w.len() > n * n {
+            return Err(bad(
+                "w",
+                format!("has {} entries, more than N² = {}", self.w.len(), n * n),
+            ));
+        }
+        let mut prev: Option<(u32, u32)> = None;
+        for (k, &(i, j, v)) in self.w.iter().enumerate() {
+            if i as usize >= n || j as usize >= n {
+                return Err(bad(
+                    "w",
+                    format!("entry {k} at ({i}, {j}) is outside the {n} x {n} matrix"),
+                ));
+            }
+            if prev.is_some_and(|p| p >= (i, j)) {
+                return Err(bad(
+                    "w",
+                    format!("entry {k} at ({i}, {j}) is not after the previous one in (row, column) order (duplicate or unsorted)"),
+                ));
+            }
+            if !fits(v) {
+                return Err(bad(
+                    "w",
+                    format!("entry {k} at ({i}, {j}) has value {v}, not a finite f32-range number"),
+                ));
+            }
+            prev = Some((i, j));
+        }
+        Ok(())
+    }
+}
+
+/// `true` if the directed graph `i -> j` over the entries has no cycle
+/// (self-loops are cycles), i.e. every matrix with that support is nilpotent.
+fn is_acyclic(n: usize, entries: &[(u32, u32, f64)]) -> bool {
+    let mut indegree = vec![0usize; n];
+    let mut out: Vec<Vec<u32>> = vec![Vec::new(); n];
+    for &(i, j, _) in entries {
+        out[i as usize].push(j);
+        indegree[j as usize] += 1;
+    }
+    let mut ready: Vec<usize> = (0..n).filter(|&v| indegree[v] == 0).collect();
+    let mut seen = 0;
+    while let Some(v) = ready.pop() {
+        seen += 1;
+        for &j in &out[v] {
+            indegree[j as usize] -= 1;
+            if indegree[j as usize] == 0 {
+                ready.push(j as usize);
+            }
+        }
+    }
+    seen == n
+}
+
+/// Largest eigenvalue modulus of the sparse `n x n` matrix, by the real
+/// Schur form (complex pairs included).
+fn spectral_radius(n: usize, entries: &[(u32, u32, f64)]) -> Result<f64, ControllerError> {
+    if entries.is_empty() {
+        return Ok(0.0);
+    }
+    let mut m = DMatrix::<f64>::zeros(n, n);
+    for &(i, j, v) in entries {
+        m[(i as usize, j as usize)] = v;
+    }
+    let schur = nalgebra::linalg::Schur::try_new(m, f64::EPSILON, 100 * n + 100)
+        .ok_or(ControllerError::EigenSolver { n })?;
+    Ok(schur
+        .complex_eigenvalues()
+        .iter()
+        .map(|z| z.norm())
+        .fold(0.0, f64::max))
+}
+
+/// A built ESN controller: the reservoir in `f32` CSR, the readout, the state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Esn {
+    n: usize,
+    /// CSR of `W`: row `i` is `row_ptr[i]..row_ptr[i + 1]` in `cols`/`vals`.
+    row_ptr: Vec<u32>,
+    cols: Vec<u32>,
+    vals: Vec<f32>,
+    /// `W_in`, row-major `N x 8`.
+    w_in: Vec<f32>,
+    /// `W_out`, row-major `2 x N`.
+    w_out: Vec<f32>,
+    /// Direct links `W_d` (row-major `2 x 8`) and output biases.
+    direct: Option<([f32; N_WHEELS * N_SENSORS], [f32; N_WHEELS])>,
+    /// `x(t-1)` before a step, `x(t)` after.
+    x: Vec<f32>,
+    /// Scratch for the next state.
+    next: Vec<f32>,
+}
+
+impl Esn {
+    /// Build from the run's reservoir and a readout genome (layout in the
+    /// module docs), validating the reservoir against `spec`.
+    pub fn new(
+        spec: &EsnSpec,
+        reservoir: &Reservoir,
+        genome: &[f64],
+    ) -> Result<Self, ControllerError> {
+        spec.validate()?;
+        reservoir.validate(spec)?;
+        let expected = spec.genome_len();
+        if genome.len() != expected {
+            return Err(ControllerError::WrongLength {
+                controller: "esn",
+                got: genome.len(),
+                expected,
+            });
+        }
+        let g = dense_f32(genome)?;
+        let n = spec.n;
+        let mut row_ptr = vec![0u32; n + 1];
+        for &(i, _, _) in &reservoir.w {
+            row_ptr[i as usize + 1] += 1;
+        }
+        for i in 0..n {
+            row_ptr[i + 1] += row_ptr[i];
+        }
+        let cols = reservoir.w.iter().map(|&(_, j, _)| j).collect();
+        let vals = reservoir.w.iter().map(|&(_, _, v)| v as f32).collect();
+        let w_in = reservoir.w_in.iter().map(|&v| v as f32).collect();
+        let w_out = g[..N_WHEELS * n].to_vec();
+        let direct = spec.direct_links.then(|| {
+            let d = &g[N_WHEELS * n..];
+            let mut wd = [0.0f32; N_WHEELS * N_SENSORS];
+            wd.copy_from_slice(&d[..N_WHEELS * N_SENSORS]);
+            let b = [d[N_WHEELS * N_SENSORS], d[N_WHEELS * N_SENSORS + 1]];
+            (wd, b)
+        });
+        Ok(Self {
+            n,
+            row_ptr,
+            cols,
+            vals,
+            w_in,
+            w_out,
+            direct,
+            x: vec![0.0; n],
+            next: vec![0.0; n],
+        })
+    }
+
+    /// Reservoir size `N`.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    /// The current reservoir state `x(t)`.
+    pub fn state(&self) -> &[f32] {
+        &self.x
+    }
+
+    /// Non-zeros of `W`.
+    pub fn nonzeros(&self) -> usize {
+        self.vals.len()
+    }
+}
+
+impl Controller for Esn {
+    fn reset(&mut self) {
+        self.x.iter_mut().for_each(|v| *v = 0.0);
+    }
+
+    fn step(&mut self, sensors: &[f32; N_SENSORS], wheels: &mut [f32; N_WHEELS]) {
+        for (i, (out, w_in)) in self
+            .next
+            .iter_mut()
+            .zip(self.w_in.chunks_exact(N_SENSORS))
+            .enumerate()
+        {
+            let mut acc = 0.0f32;
+            for (w, s) in w_in.iter().zip(sensors) {
+                acc += w * s;
+            }
+            let (lo, hi) = (self.row_ptr[i] as usize, self.row_ptr[i + 1] as usize);
+            for (&j, &w) in self.cols[lo..hi].iter().zip(&self.vals[lo..hi]) {
+                acc += w * self.x[j as usize];
+            }
+            *out = acc;
+        }
+        tanh_in_place(&mut self.next);
+        std::mem::swap(&mut self.x, &mut self.next);
+        for (o, (wheel, w_out)) in wheels
+            .iter_mut()
+            .zip(self.w_out.chunks_exact(self.n))
+            .enumerate()
+        {
+            let mut acc = 0.0f32;
+            for (w, x) in w_out.iter().zip(&self.x) {
+                acc += w * x;
+            }
+            if let Some((wd, b)) = &self.direct {
+                for (w, s) in wd[o * N_SENSORS..(o + 1) * N_SENSORS].iter().zip(sensors) {
+                    acc += w * s;
+                }
+                acc += b[o];
+            }
+            *wheel = tanh(acc);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(n: usize) -> EsnSpec {
+        EsnSpec {
+            n,
+            ..EsnSpec::default()
+        }
+    }
+
+    #[test]
+    fn esn_spectral_radius_is_alpha_within_1e9() {
+        for (n, seed) in [(50, 1u64), (100, 2), (200, 3)] {
+            let r = Reservoir::generate(&spec(n), seed).unwrap();
+            let radius = r.spectral_radius().unwrap();
+            assert!((radius - 0.9).abs() <= 1e-9, "n = {n}: radius {radius}");
+            // Independent cross-check: the growth rate of W^k v (Gelfand).
+            let mut v = vec![1.0f64; n];
+            let mut log_growth = 0.0;
+            let (burn, steps) = (500, 3000);
+            for k in 0..burn + steps {
+                let mut next = vec![0.0; n];
+                for &(i, j, w) in &r.w {
+                    next[i as usize] += w * v[j as usize];
+                }
+                let norm = next.iter().map(|x| x * x).sum::<f64>().sqrt();
+                if k >= burn {
+                    log_growth += norm.ln();
+                }
+                v = next.into_iter().map(|x| x / norm).collect();
+            }
+            let rate = (log_growth / steps as f64).exp();
+            assert!(
+                (rate - 0.9).abs() < 0.01,
+                "n = {n}: power-iteration rate {rate}"
+            );
+            // Density near rho, signs balanced, one magnitude.
+            let density = r.w.len() as f64 / (n * n) as f64;
+            assert!((density - 0.1).abs() < 0.03, "density {density}");
+            let a = r.w[0].2.abs();
+            assert!(r.w.iter().all(|e| e.2.abs() == a));
+            assert!(r.w_in.iter().all(|v| (-1.0..1.0).contains(v)));
+            assert_eq!(r.validate(&spec(n)), Ok(()));
+        }
+    }
+
+    #[test]
+    fn esn_reservoir_is_a_pure_function_of_the_seed() {
+        let a = Reservoir::generate(&spec(50), 7).unwrap();
+        assert_eq!(a, Reservoir::generate(&spec(50), 7).unwrap());
+        assert_ne!(a, Reservoir::generate(&spec(50), 8).unwrap());
+    }
+
+    #[test]
+    fn esn_zero_radius_draws_are_redrawn_or_refused() {
+        // N = 1, rho = 0.5: the empty draw is discarded, W = [±alpha].
+        for seed in 0..20 {
+            let s = EsnSpec {
+                n: 1,
+                rho: 0.5,
+                ..EsnSpec::default()
+            };
+            let r = Reservoir::generate(&s, seed).unwrap();
+            assert_eq!(r.w.len(), 1);
+            assert!((r.w[0].2.abs() - 0.9).abs() < 1e-15);
+        }
+        // A nilpotent sign pattern with a cycle is caught by the radius rule.
+        let nil = [(0, 0, 1.0), (0, 1, 1.0), (1, 0, -1.0), (1, 1, -1.0)];
+        assert!(!is_acyclic(2, &nil));
+        assert!(spectral_radius(2, &nil).unwrap() < 0.5);
+        // Hopeless connectivity: a clear error.
+        let s = EsnSpec {
+            n: 2,
+            rho: 1e-9,
+            ..EsnSpec::default()
+        };
+        assert_eq!(
+            Reservoir::generate(&s, 0),
+            Err(ControllerError::DegenerateReservoir {
+                n: 2,
+                rho: 1e-9,
+                attempts: MAX_DRAWS
+            })
+        );
+    }
+
+    #[test]
+    fn esn_echo_state_property_forgets_the_initial_state() {
+        let s = spec(100);
+        let r = Reservoir::generate(&s, 11).unwrap();
+        let g: Vec<f64> = (0..200)
+            .map(|i| ((i * 37 % 101) as f64 / 50.0) - 1.0)
+            .collect();
+        let mut a = Esn::new(&s, &r, &g).unwrap();
+        let mut b = a.clone();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for v in b.x.iter_mut() {
+            *v = 2.0 * rng.random::<f32>() - 1.0;
+        }
+        let dist = |a: &Esn, b: &Esn| {
+            a.x.iter()
+                .zip(&b.x)
+                .map(|(p, q)| (p - q).abs())
+                .fold(0.0f32, f32::max)
+        };
+        assert!(dist(&a, &b) > 0.5);
+        let (mut wa, mut wb) = ([0.0; 2], [0.0; 2]);
+        for _ in 0..200 {
+            let mut sensors = [0.0f32; 8];
+            sensors.iter_mut().for_each(|v| *v = rng.random());
+            a.step(&sensors, &mut wa);
+            b.step(&sensors, &mut wb);
+        }
+        let d = dist(&a, &b);
+        assert!(d < 1e-5, "states still {d} apart after 200 steps");
+        assert!((wa[0] - wb[0]).abs() < 1e-5 && (wa[1] - wb[1]).abs() < 1e-5);
+    }
+
+    #[test]
+    #[allow(clippy::needless_range_loop)] // the reference reads like the docs
+    fn esn_step_follows_the_documented_arithmetic() {
+        let s = EsnSpec {
+            n: 3,
+            direct_links: true,
+            ..EsnSpec::default()
+        };
+        let r = Reservoir {
+            n: 3,
+            w: vec![(0, 1, 0.5), (1, 2, -0.25), (2, 0, 0.75)],
+            w_in: (0..24).map(|k| k as f64 / 24.0 - 0.5).collect(),
+        };
+        let g: Vec<f64> = (0..24).map(|k| (k as f64 - 12.0) / 10.0).collect();
+        let mut esn = Esn::new(&s, &r, &g).unwrap();
+        let sens: [f32; 8] = [0.1, 0.9, 0.0, 0.3, 0.5, 0.2, 0.7, 1.0];
+        let mut wheels = [0.0; 2];
+        let mut x = [0.0f32; 3];
+        for _ in 0..3 {
+            esn.step(&sens, &mut wheels);
+            let mut nx = [0.0f32; 3];
+            for i in 0..3 {
+                let mut acc = 0.0f32;
+                for k in 0..8 {
+                    acc += r.w_in[8 * i + k] as f32 * sens[k];
+                }
+                for &(ri, j, v) in &r.w {
+                    if ri as usize == i {
+                        acc += v as f32 * x[j as usize];
+                    }
+                }
+                nx[i] = tanh(acc);
+            }
+            x = nx;
+            assert_eq!(esn.state(), &x);
+            for o in 0..2 {
+                let mut acc = 0.0f32;
+                for j in 0..3 {
+                    acc += g[3 * o + j] as f32 * x[j];
+                }
+                for k in 0..8 {
+                    acc += g[6 + 8 * o + k] as f32 * sens[k];
+                }
+                acc += g[22 + o] as f32;
+                assert_eq!(wheels[o], tanh(acc));
+            }
+        }
+        esn.reset();
+        assert!(esn.state().iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn esn_bad_reservoirs_and_genomes_are_refused_by_field() {
+        let s = spec(4);
+        let good = Reservoir {
+            n: 4,
+            w: vec![(0, 1, 0.5), (2, 3, 0.5)],
+            w_in: vec![0.0; 32],
+        };
+        assert_eq!(good.validate(&s), Ok(()));
+        let field = |r: &Reservoir| match r.validate(&s) {
+            Err(ControllerError::InvalidContext { field, .. }) => field,
+            other => panic!("expected InvalidContext, got {other:?}"),
+        };
+        let mut r = good.clone();
+        r.n = 5;
+        assert_eq!(field(&r), "reservoir.n");
+        let mut r = good.clone();
+        r.w_in.pop();
+        assert_eq!(field(&r), "reservoir.w_in");
+        let mut r = good.clone();
+        r.w_in[3] = f64::NAN;
+        assert_eq!(field(&r), "reservoir.w_in");
+        let mut r = good.clone();
+        r.w[1] = (2, 4, 0.5);
+        assert_eq!(field(&r), "reservoir.w");
+        let mut r = good.clone();
+        r.w[1] = (0, 1, 0.5);
+        assert_eq!(field(&r), "reservoir.w");
+        let mut r = good.clone();
+        r.w.swap(0, 1);
+        assert_eq!(field(&r), "reservoir.w");
+        let mut r = good.clone();
+        r.w[0].2 = 1e40;
+        assert_eq!(field(&r), "reservoir.w");
+        assert!(matches!(
+            Esn::new(&s, &good, &[0.0; 7]),
+            Err(ControllerError::WrongLength {
+                got: 7,
+                expected: 8,
+                ..
+            })
+        ));
+        let bad_specs = [
+            (
+                EsnSpec { n: 0, ..s.clone() },
+                "controller.n must be in 1..=1000, got 0",
+            ),
+            (
+                EsnSpec {
+                    rho: 0.0,
+                    ..s.clone()
+                },
+                "controller.rho must be in (0, 1], got 0",
+            ),
+            (
+                EsnSpec {
+                    rho: f64::NAN,
+                    ..s.clone()
+                },
+                "controller.rho must be in (0, 1], got NaN",
+            ),
+            (
+                EsnSpec {
+                    alpha: -1.0,
+                    ..s.clone()
+                },
+                "controller.alpha must be finite and > 0, got -1",
+            ),
+            (
+                EsnSpec {
+                    input_scaling: f64::INFINITY,
+                    ..s.clone()
+                },
+                "controller.input_scaling must be finite and >= 0, got inf",
+            ),
+        ];
+        for (spec, msg) in bad_specs {
+            assert_eq!(spec.validate().unwrap_err().to_string(), msg);
+        }
+    }
 }
