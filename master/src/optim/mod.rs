@@ -15,6 +15,11 @@
 
 use serde::{Deserialize, Serialize};
 
+pub mod cma;
+pub mod vickrey;
+
+pub mod neat;
+
 /// Identifies a candidate within a run: unique across generations.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct CandidateId(pub u64);
@@ -68,6 +73,12 @@ pub enum OptimError {
     NonFiniteFitness { id: CandidateId, value: f64 },
     #[error("invalid optimiser option `{field}`: {message}")]
     InvalidOption { field: String, message: String },
+    #[error("candidate {id:?} has fitness {value}, outside the optimiser's domain: {domain}")]
+    FitnessOutOfDomain {
+        id: CandidateId,
+        value: f64,
+        domain: String,
+    },
 }
 
 /// What the generation loop drives. Implemented by CMA-ES and NEAT.
