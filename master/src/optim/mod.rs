@@ -15,8 +15,6 @@
 
 use serde::{Deserialize, Serialize};
 
-pub mod cma;
-pub mod vickrey;
 
 pub mod neat;
 
