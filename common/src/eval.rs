@@ -1,0 +1,98 @@
+//! The batch entry point: (experiment, epochs, genomes) -> per-genome
+//! outcomes and fitness (SPEC §6). Every genome sees the same prepared
+//! epochs (mazes and noise tables, built once per batch: common random
+//! numbers), and a genome's result depends only on itself, never on its
+//! batch-mates or their order.
+
+use serde::{Deserialize, Serialize};
+
+use crate::controller::{build, Controller, ControllerError};
+use crate::epoch::{run_epoch, EpochDesc, EpochError, EpochOutcome, PreparedEpoch};
+use crate::experiment::Experiment;
+use crate::fitness::mean_fitness;
+use crate::genome::Genome;
+use crate::spec::ExperimentSpec;
+
+/// One genome's evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GenomeEval {
+    /// One outcome per epoch, in the epochs' order.
+    pub outcomes: Vec<EpochOutcome>,
+    /// The mean raw fitness over the epochs (spec's fitness kind).
+    pub fitness: f64,
+}
+
+/// Why a batch could not be evaluated. Nothing is evaluated when any genome
+/// or epoch is bad.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EvalError {
+    /// Genome `index` of the batch cannot be built into a controller.
+    #[error("genome {index}: {source}")]
+    Genome {
+        index: usize,
+        #[source]
+        source: ControllerError,
+    },
+    /// An epoch description is invalid.
+    #[error(transparent)]
+    Epoch(#[from] EpochError),
+    /// A batch needs at least one epoch.
+    #[error("a batch needs at least one epoch, got none")]
+    NoEpochs,
+}
+
+/// Evaluate `genomes` on `epochs`. Validates every genome (building its
+/// controller) and every epoch before simulating anything.
+pub fn evaluate_batch(
+    exp: &Experiment,
+    epochs: &[EpochDesc],
+    genomes: &[Genome],
+) -> Result<Vec<GenomeEval>, EvalError> {
+    if epochs.is_empty() {
+        return Err(EvalError::NoEpochs);
+    }
+    let prepared = PreparedEpoch::all(exp.spec(), epochs)?;
+    evaluate_prepared(exp, &prepared, genomes)
+}
+
+/// [`evaluate_batch`] on epochs already prepared (so a caller that splits
+/// one generation into several batches can build the noise tables once).
+pub fn evaluate_prepared(
+    exp: &Experiment,
+    prepared: &[PreparedEpoch],
+    genomes: &[Genome],
+) -> Result<Vec<GenomeEval>, EvalError> {
+    if prepared.is_empty() {
+        return Err(EvalError::NoEpochs);
+    }
+    let spec = exp.spec();
+    let mut controllers = genomes
+        .iter()
+        .enumerate()
+        .map(|(index, g)| {
+            build(&spec.controller, exp.context(), g)
+                .map_err(|source| EvalError::Genome { index, source })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(controllers
+        .iter_mut()
+        .map(|c| evaluate_controller(spec, prepared, c.as_mut()))
+        .collect())
+}
+
+/// One controller through all `prepared` epochs, in order (reset before
+/// each). This is the per-genome unit that a lockstep fast path (the `K`
+/// epochs of one genome in SIMD lanes) may replace behind
+/// [`evaluate_batch`].
+pub fn evaluate_controller(
+    spec: &ExperimentSpec,
+    prepared: &[PreparedEpoch],
+    controller: &mut dyn Controller,
+) -> GenomeEval {
+    let outcomes: Vec<EpochOutcome> = prepared
+        .iter()
+        .map(|e| run_epoch(spec, e, controller, None))
+        .collect();
+    let fitness = mean_fitness(spec.fitness.kind, &outcomes);
+    GenomeEval { outcomes, fitness }
+}

@@ -1,0 +1,272 @@
+//! The Tolman maze (SPEC §1): an avenue with `n_b` dead-end branches
+//! hanging south of it, walls as zero-thickness `f64` segments.
+//!
+//! All coordinates of a built [`Maze`] are in metres (`x` east, `y` north,
+//! origin at the avenue's south-west corner); the spec's lengths in maze
+//! units `u` are converted once, here.
+
+use serde::{Deserialize, Serialize};
+
+use crate::spec::{MazeKind, MazeSpec};
+
+/// A point or vector in the plane, metres.
+pub type Vec2 = [f64; 2];
+
+/// A wall: the segment from `a` to `b`, metres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Segment {
+    /// One end.
+    pub a: Vec2,
+    /// The other end.
+    pub b: Vec2,
+}
+
+impl Segment {
+    /// The segment `a`-`b`.
+    pub const fn new(a: Vec2, b: Vec2) -> Self {
+        Self { a, b }
+    }
+}
+
+/// An axis-aligned rectangle `[x0, x1] × [y0, y1]`, metres, bounds included.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Rect {
+    pub x0: f64,
+    pub x1: f64,
+    pub y0: f64,
+    pub y1: f64,
+}
+
+impl Rect {
+    /// Whether `p` lies in the rectangle (bounds included).
+    #[inline]
+    pub fn contains(&self, p: Vec2) -> bool {
+        p[0] >= self.x0 && p[0] <= self.x1 && p[1] >= self.y0 && p[1] <= self.y1
+    }
+}
+
+/// One maze, ready to simulate. Metres throughout.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Maze {
+    /// `d`, u.
+    pub d: f64,
+    /// `d'`, u.
+    pub d_prime: f64,
+    /// Metres per maze unit.
+    pub unit: f64,
+    /// Corridor width `w`, m.
+    pub width: f64,
+    /// Branch length `L`, m.
+    pub branch_length: f64,
+    /// West edges `b_i` of the branches, m (index 0 is branch 1).
+    pub branch_x: Vec<f64>,
+    /// 0-based index of the target branch.
+    pub target_index: usize,
+    /// East end of the avenue `x_end`, m.
+    pub x_end: f64,
+    /// Whether a wall closes the east end (the fixed maze).
+    pub east_closed: bool,
+    /// All walls.
+    pub walls: Vec<Segment>,
+    /// The target `x* = (b_t + w/2, -L + w/2)`, m.
+    pub target: Vec2,
+    /// The target-branch entry `z* = (b_t + w/2, w/2)`, m.
+    pub entry: Vec2,
+    /// The region that counts as reached: `b_t ≤ x ≤ b_t + w`,
+    /// `-L ≤ y ≤ -L/2`, m.
+    pub target_region: Rect,
+}
+
+impl Maze {
+    /// The maze of `spec` with the given `d` and `d'` (u). The east end is
+    /// closed when `spec.kind` is [`MazeKind::Fixed`]. `spec` must be valid
+    /// and `d`, `d'` finite and positive (see [`crate::epoch::EpochDesc`]).
+    pub fn new(spec: &MazeSpec, d: f64, d_prime: f64) -> Self {
+        let east_closed = spec.kind == MazeKind::Fixed;
+        Self::with_east_end(spec, d, d_prime, east_closed)
+    }
+
+    /// The fixed maze of SPEC §1: `d = fixed_d`, `d' = fixed_d_prime`, east
+    /// end closed.
+    pub fn fixed(spec: &MazeSpec) -> Self {
+        Self::with_east_end(spec, spec.fixed_d, spec.fixed_d_prime, true)
+    }
+
+    /// Geometry with an explicit east end.
+    pub fn with_east_end(spec: &MazeSpec, d: f64, d_prime: f64, east_closed: bool) -> Self {
+        let u = spec.unit;
+        let w = spec.width * u;
+        let l = spec.branch_length * u;
+        let n = spec.branches;
+        let branch_x: Vec<f64> = (0..n)
+            .map(|i| (d + i as f64 * (spec.width + d_prime)) * u)
+            .collect();
+        let x_end = branch_x[n - 1] + w + spec.tail * u;
+
+        let mut walls = Vec::with_capacity(4 * n + 4);
+        // West wall, north wall.
+        walls.push(Segment::new([0.0, 0.0], [0.0, w]));
+        walls.push(Segment::new([0.0, w], [x_end, w]));
+        // South wall pieces between the openings.
+        let mut x = 0.0;
+        for &b in &branch_x {
+            walls.push(Segment::new([x, 0.0], [b, 0.0]));
+            x = b + w;
+        }
+        if x_end > x {
+            walls.push(Segment::new([x, 0.0], [x_end, 0.0]));
+        }
+        // Branches: west, east, south (dead end).
+        for &b in &branch_x {
+            walls.push(Segment::new([b, 0.0], [b, -l]));
+            walls.push(Segment::new([b + w, 0.0], [b + w, -l]));
+            walls.push(Segment::new([b, -l], [b + w, -l]));
+        }
+        if east_closed {
+            walls.push(Segment::new([x_end, 0.0], [x_end, w]));
+        }
+
+        let target_index = spec.target_branch - 1;
+        let bt = branch_x[target_index];
+        Self {
+            d,
+            d_prime,
+            unit: u,
+            width: w,
+            branch_length: l,
+            branch_x,
+            target_index,
+            x_end,
+            east_closed,
+            walls,
+            target: [bt + 0.5 * w, -l + 0.5 * w],
+            entry: [bt + 0.5 * w, 0.5 * w],
+            target_region: Rect {
+                x0: bt,
+                x1: bt + w,
+                y0: -l,
+                y1: -0.5 * l,
+            },
+        }
+    }
+
+    /// The robot's nominal start `(w/2, w/2)`, m.
+    pub fn start(&self) -> Vec2 {
+        [0.5 * self.width, 0.5 * self.width]
+    }
+
+    /// Whether the robot's centre `p` is in the target-branch region
+    /// (SPEC §4 "reached").
+    #[inline]
+    pub fn in_target_region(&self, p: Vec2) -> bool {
+        self.target_region.contains(p)
+    }
+
+    /// The 0-based branch that `p` has *entered* (centre inside the branch's
+    /// x-range and at least `w/2` below the avenue, SPEC §4), if any.
+    pub fn entered_branch(&self, p: Vec2) -> Option<usize> {
+        if p[1] > -0.5 * self.width {
+            return None;
+        }
+        self.branch_x
+            .iter()
+            .position(|&b| p[0] >= b && p[0] <= b + self.width)
+    }
+
+    /// Whether a centre at `p` has left the maze through its open east end.
+    #[inline]
+    pub fn beyond_east_end(&self, p: Vec2) -> bool {
+        !self.east_closed && p[0] > self.x_end
+    }
+
+    /// Squared distance from `p` (m) to `q` (m), in u².
+    #[inline]
+    pub fn d2_u(&self, p: Vec2, q: Vec2) -> f64 {
+        let dx = p[0] - q[0];
+        let dy = p[1] - q[1];
+        (dx * dx + dy * dy) / (self.unit * self.unit)
+    }
+
+    /// Bounding box of all walls, m.
+    pub fn bounds(&self) -> Rect {
+        Rect {
+            x0: 0.0,
+            x1: self.x_end,
+            y0: -self.branch_length,
+            y1: self.width,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() < 1e-12
+    }
+
+    #[test]
+    fn default_geometry_by_hand() {
+        // d = 10, d' = 1, w = 1, L = 2.5, tail 2, u = 0.1 m:
+        // b_i = 10, 12, 14, 16, 18 u; x_end = 18 + 1 + 2 = 21 u.
+        let spec = MazeSpec::default();
+        let m = Maze::new(&spec, 10.0, 1.0);
+        let want = [1.0, 1.2, 1.4, 1.6, 1.8];
+        for (b, w) in m.branch_x.iter().zip(want) {
+            assert!(close(*b, w), "{b} vs {w}");
+        }
+        assert!(close(m.x_end, 2.1));
+        assert!(close(m.target[0], 1.45) && close(m.target[1], -0.2));
+        assert!(close(m.entry[0], 1.45) && close(m.entry[1], 0.05));
+        let r = m.target_region;
+        assert!(close(r.x0, 1.4) && close(r.x1, 1.5));
+        assert!(close(r.y0, -0.25) && close(r.y1, -0.125));
+        // west + north + 6 south pieces + 3 x 5 branch walls, east open.
+        assert_eq!(m.walls.len(), 2 + 6 + 15);
+        assert!(!m.east_closed);
+        // The south wall has a gap exactly at each opening.
+        let south: Vec<_> = m
+            .walls
+            .iter()
+            .filter(|s| s.a[1] == 0.0 && s.b[1] == 0.0)
+            .collect();
+        assert_eq!(south.len(), 6);
+        assert!(close(south[0].a[0], 0.0) && close(south[0].b[0], 1.0));
+        assert!(close(south[1].a[0], 1.1) && close(south[1].b[0], 1.2));
+        assert!(close(south[5].a[0], 1.9) && close(south[5].b[0], 2.1));
+    }
+
+    #[test]
+    fn fixed_maze_closes_the_east_end() {
+        let spec = MazeSpec::default();
+        let m = Maze::fixed(&spec);
+        assert_eq!((m.d, m.d_prime), (10.0, 1.0));
+        assert!(m.east_closed);
+        let east = m.walls.last().unwrap();
+        assert!(close(east.a[0], 2.1) && close(east.b[0], 2.1));
+        assert!(close(east.a[1], 0.0) && close(east.b[1], 0.1));
+        assert!(!m.beyond_east_end([3.0, 0.05]));
+        let open = Maze::new(&spec, 10.0, 1.0);
+        assert!(open.beyond_east_end([2.1001, 0.05]));
+        assert!(!open.beyond_east_end([2.1, 0.05]));
+    }
+
+    #[test]
+    fn regions_by_hand() {
+        let m = Maze::new(&MazeSpec::default(), 5.0, 1.0 / 3.0);
+        // b_3 = 5 + 2 * (4/3) = 7.6667 u.
+        let b3 = (5.0 + 2.0 * (1.0 + 1.0 / 3.0)) * 0.1;
+        assert!(close(m.branch_x[2], b3));
+        assert!(m.in_target_region([b3 + 0.05, -0.2]));
+        assert!(m.in_target_region([b3, -0.125]));
+        assert!(!m.in_target_region([b3 + 0.05, -0.12]));
+        assert!(!m.in_target_region([b3 - 0.001, -0.2]));
+        assert_eq!(m.entered_branch([b3 + 0.05, -0.05]), Some(2));
+        assert_eq!(m.entered_branch([b3 + 0.05, -0.049]), None);
+        assert_eq!(m.entered_branch([0.5 + 0.05, -0.2]), Some(0));
+        assert_eq!(m.entered_branch([0.2, -0.2]), None);
+        // u² distances
+        assert!(close(m.d2_u([0.0, 0.0], [0.3, 0.4]), 25.0));
+    }
+}

@@ -1,0 +1,441 @@
+//! The Khepera robot (SPEC §2): a disc on a differential drive, moved along
+//! the exact arc about its instantaneous centre of curvature, with a swept
+//! collision test that never tunnels, and freezing on contact.
+//!
+//! Geometry and kinematics are `f64`, SI units.
+
+use serde::{Deserialize, Serialize};
+
+use crate::geom::{point_segment_distance, segment_segment_distance, Arc};
+use crate::maze::{Maze, Rect, Segment, Vec2};
+use crate::spec::RobotSpec;
+
+/// Wheel speed difference (m/s) below which the motion is a straight line
+/// (SIMBAD's `DifferentialKinematic`).
+pub const STRAIGHT_EPS: f64 = 1e-6;
+
+/// Position (m) and heading (rad, counter-clockwise, 0 = east) of the
+/// robot's centre.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Pose {
+    /// East, m.
+    pub x: f64,
+    /// North, m.
+    pub y: f64,
+    /// Heading, rad, kept in `[-π, π)`.
+    pub theta: f64,
+}
+
+impl Pose {
+    /// The centre as a point.
+    #[inline]
+    pub fn pos(&self) -> Vec2 {
+        [self.x, self.y]
+    }
+}
+
+/// `a` wrapped into `[-π, π)`.
+#[inline]
+pub fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    if (-PI..PI).contains(&a) {
+        a
+    } else {
+        a - TAU * ((a + PI) / TAU).floor()
+    }
+}
+
+/// The path of the centre during one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Path {
+    /// No translation (an in-place turn, or stopped).
+    Still,
+    /// A straight line from the old to the new centre.
+    Line(Segment),
+    /// An arc about the instantaneous centre of curvature.
+    Arc(Arc),
+}
+
+/// Exact differential-drive motion for `dt` seconds with wheel speeds
+/// `v_left`, `v_right` (m/s) on an axle of `axle` m: the new pose and the
+/// path of the centre.
+pub fn advance(pose: Pose, v_left: f64, v_right: f64, axle: f64, dt: f64) -> (Pose, Path) {
+    let v = 0.5 * (v_left + v_right);
+    let dv = v_right - v_left;
+    if dv.abs() < STRAIGHT_EPS {
+        let (s, c) = pose.theta.sin_cos();
+        let next = Pose {
+            x: pose.x + v * dt * c,
+            y: pose.y + v * dt * s,
+            theta: pose.theta,
+        };
+        let path = if v == 0.0 {
+            Path::Still
+        } else {
+            Path::Line(Segment::new(pose.pos(), next.pos()))
+        };
+        return (next, path);
+    }
+    let omega = dv / axle;
+    let dtheta = omega * dt;
+    let theta1 = pose.theta + dtheta;
+    // Signed radius of curvature; the centre of curvature is to the left
+    // (positive r) or right (negative r) of the heading.
+    let r = v / omega;
+    let (s0, c0) = pose.theta.sin_cos();
+    let (s1, c1) = theta1.sin_cos();
+    let next = Pose {
+        x: pose.x + r * (s1 - s0),
+        y: pose.y - r * (c1 - c0),
+        theta: wrap_angle(theta1),
+    };
+    if r == 0.0 {
+        return (next, Path::Still);
+    }
+    let c = [pose.x - r * s0, pose.y + r * c0];
+    // Angle of the centre seen from the centre of curvature; it turns by
+    // dtheta whatever the sign of r.
+    let start = (pose.y - c[1]).atan2(pose.x - c[0]);
+    let path = Path::Arc(Arc {
+        c,
+        r: r.abs(),
+        start,
+        sweep: dtheta,
+    });
+    (next, path)
+}
+
+/// Distance between the centre's path and a wall.
+pub fn path_distance(path: &Path, from: Vec2, wall: &Segment) -> f64 {
+    match path {
+        Path::Still => point_segment_distance(from, wall),
+        Path::Line(s) => segment_segment_distance(s, wall),
+        Path::Arc(a) => a.segment_distance(wall),
+    }
+}
+
+/// A box containing the centre's whole path.
+fn path_bounds(path: &Path, from: Vec2, to: Vec2) -> Rect {
+    let mut b = Rect {
+        x0: from[0].min(to[0]),
+        x1: from[0].max(to[0]),
+        y0: from[1].min(to[1]),
+        y1: from[1].max(to[1]),
+    };
+    if let Path::Arc(a) = path {
+        // The arc stays within its sagitta of the chord when the sweep is at
+        // most π; otherwise use the whole circle.
+        let half = 0.5 * a.sweep.abs();
+        if half <= std::f64::consts::FRAC_PI_2 {
+            let s = a.r * (1.0 - half.cos());
+            b = Rect {
+                x0: b.x0 - s,
+                x1: b.x1 + s,
+                y0: b.y0 - s,
+                y1: b.y1 + s,
+            };
+        } else {
+            b = Rect {
+                x0: a.c[0] - a.r,
+                x1: a.c[0] + a.r,
+                y0: a.c[1] - a.r,
+                y1: a.c[1] + a.r,
+            };
+        }
+    }
+    b
+}
+
+/// Whether the disc of `radius` m swept along `path` (from `from` to `to`)
+/// comes within `radius` of any wall of `maze`, i.e. strictly closer than
+/// `radius` to a wall (a disc exactly tangent to a wall does not collide).
+pub fn collides(maze: &Maze, path: &Path, from: Vec2, to: Vec2, radius: f64) -> bool {
+    let b = path_bounds(path, from, to);
+    maze.walls.iter().any(|w| {
+        let (wx0, wx1) = (w.a[0].min(w.b[0]), w.a[0].max(w.b[0]));
+        let (wy0, wy1) = (w.a[1].min(w.b[1]), w.a[1].max(w.b[1]));
+        // Broad phase: the wall's box against the path's box grown by the
+        // radius. Only walls that pass it get the exact test.
+        wx0 < b.x1 + radius
+            && wx1 > b.x0 - radius
+            && wy0 < b.y1 + radius
+            && wy1 > b.y0 - radius
+            && path_distance(path, from, w) < radius
+    })
+}
+
+/// A wheel command from a controller, as an `f64` in `[-1, 1]`; NaN counts
+/// as 0 (a broken controller stops, it does not crash the simulator).
+#[inline]
+pub fn command(o: f32) -> f64 {
+    if o.is_nan() {
+        0.0
+    } else {
+        f64::from(o.clamp(-1.0, 1.0))
+    }
+}
+
+/// One step's outcome.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StepOutcome {
+    /// The robot moved to this pose.
+    Moved(Pose),
+    /// The swept disc touched a wall: the robot stays where it was, frozen.
+    Collided,
+    /// The centre would have passed the open east end: frozen where it was.
+    LeftMaze,
+}
+
+/// Move the robot one step: wheel commands `wheels` (left, right) in
+/// `[-1, 1]` times `v_max`, times the motor noise multipliers `motor`.
+pub fn step(
+    maze: &Maze,
+    robot: &RobotSpec,
+    pose: Pose,
+    wheels: [f64; 2],
+    motor: [f64; 2],
+) -> StepOutcome {
+    let v_left = robot.v_max * wheels[0] * motor[0];
+    let v_right = robot.v_max * wheels[1] * motor[1];
+    let (next, path) = advance(pose, v_left, v_right, robot.axle, robot.dt);
+    if collides(maze, &path, pose.pos(), next.pos(), robot.radius) {
+        StepOutcome::Collided
+    } else if maze.beyond_east_end(next.pos()) {
+        StepOutcome::LeftMaze
+    } else {
+        StepOutcome::Moved(next)
+    }
+}
+
+/// The start pose: `(w/2, w/2)` heading east, plus the epoch's start offsets
+/// `(dx m, dy m, dθ rad)`.
+pub fn start_pose(maze: &Maze, offsets: [f64; 3]) -> Pose {
+    let s = maze.start();
+    Pose {
+        x: s[0] + offsets[0],
+        y: s[1] + offsets[1],
+        theta: wrap_angle(offsets[2]),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::spec::MazeSpec;
+    use std::f64::consts::{FRAC_PI_2, PI};
+
+    const AXLE: f64 = 0.053;
+    const DT: f64 = 0.05;
+
+    fn at(x: f64, y: f64, theta: f64) -> Pose {
+        Pose { x, y, theta }
+    }
+
+    #[test]
+    fn straight_line() {
+        let (p, path) = advance(at(1.0, 2.0, FRAC_PI_2), 0.4, 0.4, AXLE, DT);
+        assert!((p.x - 1.0).abs() < 1e-15);
+        assert!((p.y - 2.02).abs() < 1e-15);
+        assert_eq!(p.theta, FRAC_PI_2);
+        assert!(matches!(path, Path::Line(_)));
+        // Below the threshold the motion is still straight.
+        let (q, _) = advance(at(0.0, 0.0, 0.0), 1.0, 1.0 + 0.5e-6, AXLE, DT);
+        assert_eq!(q.theta, 0.0);
+        assert!((q.x - 0.05).abs() < 1e-7 && q.y == 0.0);
+    }
+
+    #[test]
+    fn in_place_turn() {
+        // v_r = -v_l = 0.2 m/s: ω = 0.4 / 0.053 rad/s, no translation.
+        let (p, path) = advance(at(0.3, 0.4, 0.1), -0.2, 0.2, AXLE, DT);
+        let want = 0.1 + 0.4 / AXLE * DT;
+        assert!((p.theta - want).abs() < 1e-15);
+        assert!((p.x - 0.3).abs() < 1e-15 && (p.y - 0.4).abs() < 1e-15);
+        assert_eq!(path, Path::Still);
+    }
+
+    #[test]
+    fn arc_of_known_radius() {
+        // v_l = 0.2, v_r = 0.4: v = 0.3, ω = 0.2/0.053, radius v/ω = 0.0795 m,
+        // centre of curvature to the left of the heading (north of (0,0)).
+        let (vl, vr) = (0.2, 0.4);
+        let omega = (vr - vl) / AXLE;
+        let r = 0.3 / omega;
+        let mut pose = at(0.0, 0.0, 0.0);
+        for _ in 0..20 {
+            let (p, path) = advance(pose, vl, vr, AXLE, DT);
+            // Every pose stays on the circle of radius r about (0, r).
+            let dist = (p.x * p.x + (p.y - r) * (p.y - r)).sqrt();
+            assert!((dist - r).abs() < 1e-12, "{dist} vs {r}");
+            if let Path::Arc(a) = path {
+                assert!((a.r - r).abs() < 1e-15);
+                assert!(a.c[0].abs() < 1e-12 && (a.c[1] - r).abs() < 1e-12);
+            } else {
+                panic!("expected an arc");
+            }
+            pose = p;
+        }
+        // After time t the heading is ω t (wrapped).
+        let want = wrap_angle(omega * DT * 20.0);
+        assert!((pose.theta - want).abs() < 1e-12);
+        // A quarter turn lands at (r, r).
+        let t = FRAC_PI_2 / omega;
+        let (q, _) = advance(at(0.0, 0.0, 0.0), vl, vr, AXLE, t);
+        assert!((q.x - r).abs() < 1e-12 && (q.y - r).abs() < 1e-12);
+        // Turning right: centre to the south.
+        let (q, _) = advance(at(0.0, 0.0, 0.0), vr, vl, AXLE, t);
+        assert!((q.x - r).abs() < 1e-12 && (q.y + r).abs() < 1e-12);
+    }
+
+    #[test]
+    fn wrap_angle_range() {
+        assert_eq!(wrap_angle(0.5), 0.5);
+        assert!((wrap_angle(PI) + PI).abs() < 1e-15);
+        assert!((wrap_angle(3.0 * PI + 0.25) - (-PI + 0.25)).abs() < 1e-12);
+        assert!((wrap_angle(-PI - 0.25) - (PI - 0.25)).abs() < 1e-12);
+    }
+
+    fn robot() -> RobotSpec {
+        RobotSpec::default()
+    }
+
+    fn inside_corridors(maze: &Maze, p: Vec2) -> bool {
+        let w = maze.width;
+        (p[0] >= 0.0 && p[0] <= maze.x_end && p[1] >= 0.0 && p[1] <= w)
+            || maze
+                .branch_x
+                .iter()
+                .any(|&b| p[0] >= b && p[0] <= b + w && p[1] >= -maze.branch_length && p[1] <= 0.0)
+    }
+
+    #[test]
+    fn no_tunnelling_at_v_max_in_many_directions() {
+        // A robot in the middle of the avenue's start, 0.06 m from the west
+        // wall, driven at v_max (0.05 m per step, more than the gap between
+        // the disc and any wall) in 720 headings, with straight and curved
+        // motions: it never ends a step overlapping a wall or across one.
+        let maze = Maze::fixed(&MazeSpec::default());
+        let r = robot();
+        let mut hits = 0;
+        for k in 0..720 {
+            let theta = -PI + k as f64 * (2.0 * PI / 720.0);
+            for wheels in [[1.0, 1.0], [1.0, 0.6], [0.6, 1.0], [-1.0, -1.0]] {
+                let mut pose = at(0.06, 0.05, theta);
+                for _ in 0..100 {
+                    match step(&maze, &r, pose, wheels, [1.0, 1.0]) {
+                        StepOutcome::Moved(p) => {
+                            let clear = maze
+                                .walls
+                                .iter()
+                                .map(|w| point_segment_distance(p.pos(), w))
+                                .fold(f64::INFINITY, f64::min);
+                            assert!(clear >= r.radius, "overlap at {p:?}");
+                            assert!(inside_corridors(&maze, p.pos()), "escaped to {p:?}");
+                            pose = p;
+                        }
+                        _ => {
+                            hits += 1;
+                            break;
+                        }
+                    }
+                }
+            }
+        }
+        // Every one of the 2,880 runs eventually hits a wall.
+        assert_eq!(hits, 720 * 4);
+    }
+
+    #[test]
+    fn no_tunnelling_at_corners() {
+        // Drive at a branch's corner tips (wall end points) at v_max from
+        // positions where the previous step is clear and the end point is
+        // clear: the sweep must catch a tip grazed mid-step.
+        let maze = Maze::fixed(&MazeSpec::default());
+        let r = robot();
+        let tip = [maze.branch_x[0], 0.0]; // west corner of branch 1
+                                           // The path passes the tip at 0.02 m (< radius) mid-step: start and
+                                           // end are 0.025 m before and after it, both farther than the radius.
+        let y = tip[1] + 0.02;
+        let from = at(tip[0] - 0.025, y, 0.0);
+        let (to, path) = advance(from, 1.0, 1.0, r.axle, r.dt);
+        assert!(point_segment_distance(from.pos(), &Segment::new(tip, tip)) > r.radius);
+        assert!(point_segment_distance(to.pos(), &Segment::new(tip, tip)) > r.radius);
+        assert!(collides(&maze, &path, from.pos(), to.pos(), r.radius));
+        assert_eq!(
+            step(&maze, &r, from, [1.0, 1.0], [1.0, 1.0]),
+            StepOutcome::Collided
+        );
+        // The same on an arc: sample many arcs passing near each tip.
+        let mut caught = 0;
+        let mut total = 0;
+        for &b in &maze.branch_x {
+            for tip in [[b, 0.0], [b + maze.width, 0.0]] {
+                for k in 0..200 {
+                    let theta = -PI + k as f64 * (2.0 * PI / 200.0);
+                    let from = at(
+                        tip[0] - 0.04 * theta.cos(),
+                        tip[1] - 0.04 * theta.sin(),
+                        theta,
+                    );
+                    let (to, path) = advance(from, 1.0, 0.8, r.axle, r.dt);
+                    let dense_min = (0..=1000)
+                        .map(|i| {
+                            let (p, _) = advance(from, 1.0, 0.8, r.axle, r.dt * i as f64 / 1000.0);
+                            point_segment_distance(p.pos(), &Segment::new(tip, tip))
+                        })
+                        .fold(f64::INFINITY, f64::min);
+                    if dense_min < r.radius - 1e-6 {
+                        total += 1;
+                        if collides(&maze, &path, from.pos(), to.pos(), r.radius) {
+                            caught += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert!(
+            total > 100,
+            "the test must exercise grazing paths ({total})"
+        );
+        assert_eq!(caught, total);
+    }
+
+    #[test]
+    fn crossing_a_thin_wall_is_a_collision() {
+        // A step that would jump the branch-1 west wall (zero thickness)
+        // from one side to the other collides.
+        let maze = Maze::fixed(&MazeSpec::default());
+        let r = robot();
+        let b = maze.branch_x[0];
+        let from = at(b - 0.03, -0.1, 0.0);
+        assert_eq!(
+            step(&maze, &r, from, [1.2, 1.2], [1.0, 1.0]),
+            StepOutcome::Collided
+        );
+    }
+
+    #[test]
+    fn leaving_the_open_east_end_freezes() {
+        let spec = MazeSpec::default();
+        let maze = Maze::new(&spec, 10.0, 1.0);
+        let r = robot();
+        let from = at(maze.x_end - 0.01, 0.05, 0.0);
+        assert_eq!(
+            step(&maze, &r, from, [1.0, 1.0], [1.0, 1.0]),
+            StepOutcome::LeftMaze
+        );
+        let closed = Maze::fixed(&spec);
+        assert_eq!(
+            step(&closed, &r, from, [1.0, 1.0], [1.0, 1.0]),
+            StepOutcome::Collided
+        );
+    }
+
+    #[test]
+    fn commands_are_clamped() {
+        assert_eq!(command(2.0), 1.0);
+        assert_eq!(command(-3.0), -1.0);
+        assert_eq!(command(f32::NAN), 0.0);
+        assert_eq!(command(0.5), 0.5);
+    }
+}
