@@ -15,6 +15,9 @@
 
 use serde::{Deserialize, Serialize};
 
+pub mod cma;
+pub mod vickrey;
+
 
 pub mod neat;
 

@@ -1,0 +1,167 @@
+//! The `tolman.v1.Evaluator` implementation: decode and validate through
+//! `proto::convert`, evaluate on the CPU pool, encode the reply.
+
+use std::sync::Arc;
+
+use common::{Experiment, GenomeEval};
+use proto::convert::{check_peer, EvalRequest, ExperimentRef, Limits, WorkerInfo};
+use proto::wire;
+use rayon::prelude::*;
+use tonic::{Request, Response, Status};
+
+use crate::cache::ExperimentCache;
+use crate::pool::CpuPool;
+
+/// The evaluator service's state, shared by all connections.
+#[derive(Debug, Clone)]
+pub struct EvaluatorService {
+    inner: Arc<Inner>,
+}
+
+#[derive(Debug)]
+struct Inner {
+    info: WorkerInfo,
+    pool: CpuPool,
+    cache: ExperimentCache,
+}
+
+impl EvaluatorService {
+    /// A service that answers with `info` (its version, fingerprint, cores
+    /// and limits), evaluates on `pool` and caches up to `cache_capacity`
+    /// experiments.
+    pub fn new(info: WorkerInfo, pool: CpuPool, cache_capacity: usize) -> Self {
+        Self {
+            inner: Arc::new(Inner {
+                info,
+                pool,
+                cache: ExperimentCache::new(cache_capacity),
+            }),
+        }
+    }
+
+    /// What the handshake reports.
+    pub fn info(&self) -> &WorkerInfo {
+        &self.inner.info
+    }
+}
+
+/// Evaluate `genomes` of a batch in parallel on the current rayon pool,
+/// results in genome order. The epochs are prepared once for the batch;
+/// a genome's result depends only on itself.
+fn evaluate_parallel(
+    exp: &Experiment,
+    epochs: &[common::EpochDesc],
+    genomes: &[common::Genome],
+) -> Result<Vec<GenomeEval>, common::EvalError> {
+    if epochs.is_empty() {
+        return Err(common::EvalError::NoEpochs);
+    }
+    let prepared = common::PreparedEpoch::all(exp.spec(), epochs)?;
+    let per_genome: Vec<Result<Vec<GenomeEval>, common::EvalError>> = genomes
+        .par_iter()
+        .with_max_len(1)
+        .enumerate()
+        .map(|(i, g)| {
+            common::eval::evaluate_prepared(exp, &prepared, std::slice::from_ref(g)).map_err(|e| {
+                match e {
+                    common::EvalError::Genome { source, .. } => {
+                        common::EvalError::Genome { index: i, source }
+                    }
+                    other => other,
+                }
+            })
+        })
+        .collect();
+    let mut out = Vec::with_capacity(genomes.len());
+    for r in per_genome {
+        out.extend(r?);
+    }
+    Ok(out)
+}
+
+/// Everything a request needs, done on the CPU pool.
+fn handle(inner: &Inner, req: wire::EvaluateRequest) -> Result<Vec<GenomeEval>, Status> {
+    let limits: &Limits = &inner.info.limits;
+    let req =
+        EvalRequest::from_wire(req, limits).map_err(|e| Status::invalid_argument(e.to_string()))?;
+    check_peer(
+        "worker",
+        (inner.info.protocol_version, &inner.info.fingerprint),
+        "master",
+        (req.protocol_version, &req.fingerprint),
+    )
+    .map_err(|e| Status::failed_precondition(e.to_string()))?;
+    let exp = match &req.experiment {
+        ExperimentRef::Full(decoded) => {
+            inner.cache.insert(decoded.hash, decoded.experiment.clone())
+        }
+        ExperimentRef::Hash(h) => inner.cache.get(h).ok_or_else(|| {
+            Status::failed_precondition(format!(
+                "unknown experiment {h}: resend the request with `experiment` set"
+            ))
+        })?,
+    };
+    req.check_against(&exp)
+        .map_err(|e| Status::invalid_argument(e.to_string()))?;
+    evaluate_parallel(&exp, &req.epochs, &req.genomes).map_err(|e| {
+        let field = match &e {
+            common::EvalError::Genome { index, .. } => format!("genomes[{index}]"),
+            common::EvalError::Epoch(_) | common::EvalError::NoEpochs => "epochs".to_string(),
+        };
+        Status::invalid_argument(format!("{field}: {e}"))
+    })
+}
+
+#[tonic::async_trait]
+impl wire::evaluator_server::Evaluator for EvaluatorService {
+    async fn hello(
+        &self,
+        request: Request<wire::HelloRequest>,
+    ) -> Result<Response<wire::HelloReply>, Status> {
+        let hello = request.into_inner();
+        let info = &self.inner.info;
+        check_peer(
+            "worker",
+            (info.protocol_version, &info.fingerprint),
+            "master",
+            (hello.protocol_version, &hello.fingerprint),
+        )
+        .map_err(|e| {
+            tracing::warn!(client = %hello.client, "refused handshake: {e}");
+            Status::failed_precondition(e.to_string())
+        })?;
+        tracing::info!(client = %hello.client, "handshake accepted");
+        Ok(Response::new(info.into()))
+    }
+
+    async fn evaluate(
+        &self,
+        request: Request<wire::EvaluateRequest>,
+    ) -> Result<Response<wire::EvaluateReply>, Status> {
+        let req = request.into_inner();
+        let span = tracing::debug_span!(
+            "batch",
+            generation = req.generation,
+            batch = req.batch_id,
+            genomes = req.genomes.len()
+        );
+        let inner = self.inner.clone();
+        let result = self
+            .inner
+            .pool
+            .run(move || handle(&inner, req))
+            .await
+            .map_err(|p| Status::internal(p.to_string()))?;
+        let _enter = span.enter();
+        match result {
+            Ok(evals) => {
+                tracing::debug!("evaluated");
+                Ok(Response::new(wire::EvaluateReply::from(evals.as_slice())))
+            }
+            Err(status) => {
+                tracing::debug!(code = ?status.code(), "rejected: {}", status.message());
+                Err(status)
+            }
+        }
+    }
+}
