@@ -29,6 +29,8 @@
 //! ```
 
 pub mod controller;
+#[cfg(feature = "draw")]
+pub mod draw;
 pub mod epoch;
 pub mod error;
 pub mod eval;

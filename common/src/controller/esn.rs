@@ -22,22 +22,28 @@
 //! - reservoir unit `i`: `acc = 0`; `acc += W_in[i][k]·s[k]` for `k = 0..8`;
 //!   then `acc += W[i][j]·x(t-1)[j]` over the non-zeros of row `i` in
 //!   ascending column `j`; `x(t)[i] = tanh(acc)` ([`super::tanh::tanh`]);
-//! - output `o`: `acc = 0`; `acc += W_out[o][j]·x(t)[j]` for `j = 0..N`;
-//!   with direct links, then `acc += W_d[o][k]·s[k]` for `k = 0..8` and
-//!   `acc += b[o]`; `wheel[o] = tanh(acc)`.
+//! - output `o`: eight partial sums `p[m] = 0`, `p[m] += W_out[o][j]·x(t)[j]`
+//!   for `j ≡ m (mod 8)` in ascending `j`; then
+//!   `acc = ((p0 + p1) + (p2 + p3)) + ((p4 + p5) + (p6 + p7))`; with direct
+//!   links, then `acc += W_d[o][k]·s[k]` for `k = 0..8` and `acc += b[o]`;
+//!   `wheel[o] = tanh(acc)`. (Eight partial sums let the readout use 8-wide
+//!   SIMD within one controller instead of one long dependency chain.)
 //!
 //! The hot path stores `W` as CSR (`row_ptr`, `cols`, `vals`) with the `f32`
-//! rounding of the canonical `f64` values, and `W_in` row-major `N x 8`. A
-//! lane version keeps this matrix layout and makes the state `[N][K]`, so
-//! each non-zero is one broadcast multiply-add over `K` lanes.
+//! rounding of the canonical `f64` values (a CSC scatter, same order per
+//! unit, measured slower here), and `W_in` column-major (`8 x N`,
+//! so that the input term is 8 vectorised passes over the units, each unit
+//! still summing in ascending `k`). A lane version keeps these layouts and
+//! makes the state `[N][K]`, so each non-zero is one broadcast multiply-add
+//! over `K` lanes.
 
 use nalgebra::DMatrix;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use rand::RngCore;
 use serde::{Deserialize, Serialize};
 
 use super::tanh::{tanh, tanh_in_place};
 use super::{dense_f32, Controller, ControllerError, ControllerSpecError, N_SENSORS, N_WHEELS};
+use crate::seeds::{rng_from_seed, unit_f64};
 
 /// Largest accepted reservoir size `N`.
 pub const MAX_RESERVOIR: usize = 1000;
@@ -132,11 +138,11 @@ pub struct Reservoir {
 impl Reservoir {
     /// Draw `W` and `W_in` from `seed`.
     ///
-    /// Rule: draw `d = 0, 1, ..` uses `ChaCha8Rng::seed_from_u64(seed)` on
-    /// stream `d`. In it, for each row `i` then column `j`, a uniform `u` in
-    /// `[0, 1)` makes the entry non-zero when `u < ρ`, and then a fair bit
-    /// gives its sign; after `W`, `W_in[i][k]` (row-major) is
-    /// `(2u - 1) · input_scaling`. The sign matrix `S` must have a non-zero
+    /// Rule: draw `d = 0, 1, ..` uses [`crate::seeds::rng_from_seed`]`(seed)`
+    /// on ChaCha stream `d`. In it, for each row `i` then column `j`, a
+    /// uniform `u` ([`crate::seeds::unit_f64`]) makes the entry non-zero when
+    /// `u < ρ`, and then the top bit of one `u64` gives its sign (1: `+`);
+    /// after `W`, `W_in[i][k]` (row-major) is `(2u - 1) · input_scaling`. The sign matrix `S` must have a non-zero
     /// spectral radius: a draw whose support has no cycle (so `S` is
     /// nilpotent) or whose computed radius is below 1/2 is discarded and
     /// the next stream drawn. (A non-nilpotent integer matrix has spectral
@@ -148,20 +154,19 @@ impl Reservoir {
         spec.validate()?;
         let n = spec.n;
         for draw in 0..MAX_DRAWS {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            rng.set_stream(draw as u64);
+            let mut rng = rng_from_seed(seed);
+            rng.set_stream(u64::from(draw));
             let mut signs: Vec<(u32, u32, f64)> = Vec::new();
             for i in 0..n {
                 for j in 0..n {
-                    let u: f64 = rng.random();
-                    if u < spec.rho {
-                        let s = if rng.random::<bool>() { 1.0 } else { -1.0 };
+                    if unit_f64(&mut rng) < spec.rho {
+                        let s = if rng.next_u64() >> 63 == 1 { 1.0 } else { -1.0 };
                         signs.push((i as u32, j as u32, s));
                     }
                 }
             }
             let w_in: Vec<f64> = (0..n * N_SENSORS)
-                .map(|_| (2.0 * rng.random::<f64>() - 1.0) * spec.input_scaling)
+                .map(|_| (2.0 * unit_f64(&mut rng) - 1.0) * spec.input_scaling)
                 .collect();
             if is_acyclic(n, &signs) {
                 continue;
@@ -298,12 +303,13 @@ fn spectral_radius(n: usize, entries: &[(u32, u32, f64)]) -> Result<f64, Control
 #[derive(Debug, Clone, PartialEq)]
 pub struct Esn {
     n: usize,
-    /// CSR of `W`: row `i` is `row_ptr[i]..row_ptr[i + 1]` in `cols`/`vals`.
+    /// CSR of `W`: row `i` is `row_ptr[i]..row_ptr[i + 1]` in `cols`/`vals`,
+    /// columns ascending.
     row_ptr: Vec<u32>,
     cols: Vec<u32>,
     vals: Vec<f32>,
-    /// `W_in`, row-major `N x 8`.
-    w_in: Vec<f32>,
+    /// `W_in`, column-major: `W_in[i][k]` at `N·k + i`.
+    w_in_t: Vec<f32>,
     /// `W_out`, row-major `2 x N`.
     w_out: Vec<f32>,
     /// Direct links `W_d` (row-major `2 x 8`) and output biases.
@@ -334,6 +340,7 @@ impl Esn {
         }
         let g = dense_f32(genome)?;
         let n = spec.n;
+        // CSR straight from the (row, column)-sorted entries.
         let mut row_ptr = vec![0u32; n + 1];
         for &(i, _, _) in &reservoir.w {
             row_ptr[i as usize + 1] += 1;
@@ -343,7 +350,11 @@ impl Esn {
         }
         let cols = reservoir.w.iter().map(|&(_, j, _)| j).collect();
         let vals = reservoir.w.iter().map(|&(_, _, v)| v as f32).collect();
-        let w_in = reservoir.w_in.iter().map(|&v| v as f32).collect();
+        let mut w_in_t = vec![0.0f32; n * N_SENSORS];
+        for (idx, &v) in reservoir.w_in.iter().enumerate() {
+            let (i, k) = (idx / N_SENSORS, idx % N_SENSORS);
+            w_in_t[n * k + i] = v as f32;
+        }
         let w_out = g[..N_WHEELS * n].to_vec();
         let direct = spec.direct_links.then(|| {
             let d = &g[N_WHEELS * n..];
@@ -357,7 +368,7 @@ impl Esn {
             row_ptr,
             cols,
             vals,
-            w_in,
+            w_in_t,
             w_out,
             direct,
             x: vec![0.0; n],
@@ -387,33 +398,29 @@ impl Controller for Esn {
     }
 
     fn step(&mut self, sensors: &[f32; N_SENSORS], wheels: &mut [f32; N_WHEELS]) {
-        for (i, (out, w_in)) in self
-            .next
-            .iter_mut()
-            .zip(self.w_in.chunks_exact(N_SENSORS))
-            .enumerate()
-        {
-            let mut acc = 0.0f32;
-            for (w, s) in w_in.iter().zip(sensors) {
-                acc += w * s;
+        let n = self.n;
+        self.next.iter_mut().for_each(|a| *a = 0.0);
+        for (k, &s) in sensors.iter().enumerate() {
+            for (a, w) in self.next.iter_mut().zip(&self.w_in_t[n * k..n * (k + 1)]) {
+                *a += w * s;
             }
+        }
+        for (i, a) in self.next.iter_mut().enumerate() {
             let (lo, hi) = (self.row_ptr[i] as usize, self.row_ptr[i + 1] as usize);
+            let mut acc = *a;
             for (&j, &w) in self.cols[lo..hi].iter().zip(&self.vals[lo..hi]) {
                 acc += w * self.x[j as usize];
             }
-            *out = acc;
+            *a = acc;
         }
         tanh_in_place(&mut self.next);
         std::mem::swap(&mut self.x, &mut self.next);
         for (o, (wheel, w_out)) in wheels
             .iter_mut()
-            .zip(self.w_out.chunks_exact(self.n))
+            .zip(self.w_out.chunks_exact(n))
             .enumerate()
         {
-            let mut acc = 0.0f32;
-            for (w, x) in w_out.iter().zip(&self.x) {
-                acc += w * x;
-            }
+            let mut acc = readout(w_out, &self.x);
             if let Some((wd, b)) = &self.direct {
                 for (w, s) in wd[o * N_SENSORS..(o + 1) * N_SENSORS].iter().zip(sensors) {
                     acc += w * s;
@@ -425,9 +432,29 @@ impl Controller for Esn {
     }
 }
 
+/// `Σ_j w[j]·x[j]` in the documented order: eight partial sums by `j mod 8`,
+/// combined `((p0 + p1) + (p2 + p3)) + ((p4 + p5) + (p6 + p7))`.
+#[inline]
+pub fn readout(w: &[f32], x: &[f32]) -> f32 {
+    let mut p = [0.0f32; 8];
+    let (wc, xc) = (w.chunks_exact(8), x.chunks_exact(8));
+    let (wr, xr) = (wc.remainder(), xc.remainder());
+    for (wc, xc) in wc.zip(xc) {
+        for m in 0..8 {
+            p[m] += wc[m] * xc[m];
+        }
+    }
+    for (m, (w, x)) in wr.iter().zip(xr).enumerate() {
+        p[m] += w * x;
+    }
+    ((p[0] + p[1]) + (p[2] + p[3])) + ((p[4] + p[5]) + (p[6] + p[7]))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
 
     fn spec(n: usize) -> EsnSpec {
         EsnSpec {
@@ -580,10 +607,9 @@ mod tests {
             x = nx;
             assert_eq!(esn.state(), &x);
             for o in 0..2 {
-                let mut acc = 0.0f32;
-                for j in 0..3 {
-                    acc += g[3 * o + j] as f32 * x[j];
-                }
+                // N = 3: partial sums p0..p2 hold one term each.
+                let t: Vec<f32> = (0..3).map(|j| g[3 * o + j] as f32 * x[j]).collect();
+                let mut acc = (t[0] + t[1]) + t[2];
                 for k in 0..8 {
                     acc += g[6 + 8 * o + k] as f32 * sens[k];
                 }
@@ -593,6 +619,26 @@ mod tests {
         }
         esn.reset();
         assert!(esn.state().iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn esn_readout_sums_in_the_documented_order() {
+        // 19 terms: p[m] gets j = m, m + 8, m + 16 (the last only for m < 3).
+        let w: Vec<f32> = (0..19).map(|j| 1.0 + j as f32 * 1e-3).collect();
+        let x: Vec<f32> = (0..19)
+            .map(|j| {
+                let sign = if j % 3 == 0 { -1.0 } else { 1.0 };
+                sign * (1 + j * 7919 % 13) as f32 * 10f32.powi(j % 5)
+            })
+            .collect();
+        let mut p = [0.0f32; 8];
+        for j in 0..19 {
+            p[j % 8] += w[j] * x[j];
+        }
+        let want = ((p[0] + p[1]) + (p[2] + p[3])) + ((p[4] + p[5]) + (p[6] + p[7]));
+        assert_eq!(readout(&w, &x).to_bits(), want.to_bits());
+        let sequential = w.iter().zip(&x).fold(0.0f32, |a, (w, x)| a + w * x);
+        assert_ne!(want, sequential, "the test data must tell the orders apart");
     }
 
     #[test]
