@@ -37,6 +37,15 @@ pub enum EpochError {
         field: &'static str,
         value: f64,
     },
+    /// A prepared epoch whose noise table was built for another `T`.
+    #[error(
+        "epoch {index}: its noise table has {got} steps, the spec's epoch.steps is {expected}"
+    )]
+    StepsMismatch {
+        index: usize,
+        got: usize,
+        expected: usize,
+    },
 }
 
 impl EpochDesc {
@@ -114,6 +123,21 @@ impl PreparedEpoch {
         })
     }
 
+    /// Check that this epoch was prepared for `spec`'s number of steps.
+    pub fn check_steps(&self, spec: &ExperimentSpec, index: usize) -> Result<(), EpochError> {
+        let expected = spec.epoch.steps as usize;
+        let got = self.noise.motor.len().min(self.noise.sensor.len());
+        if got == expected && self.noise.motor.len() == self.noise.sensor.len() {
+            Ok(())
+        } else {
+            Err(EpochError::StepsMismatch {
+                index,
+                got,
+                expected,
+            })
+        }
+    }
+
     /// Prepare a slice of epochs.
     pub fn all(spec: &ExperimentSpec, descs: &[EpochDesc]) -> Result<Vec<Self>, EpochError> {
         descs
@@ -162,6 +186,10 @@ pub struct Trajectory {
 /// Play `controller` (reset first) through `epoch`; record into
 /// `trajectory` when given (it is cleared first). Deterministic: the result
 /// depends only on the spec, the epoch and the controller's behaviour.
+///
+/// `epoch` must have been prepared with the same spec (its noise table has
+/// `spec.epoch.steps` steps; [`crate::eval::evaluate_prepared`] checks it);
+/// a shorter table panics.
 pub fn run_epoch(
     spec: &ExperimentSpec,
     epoch: &PreparedEpoch,

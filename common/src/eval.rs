@@ -66,6 +66,9 @@ pub fn evaluate_prepared(
         return Err(EvalError::NoEpochs);
     }
     let spec = exp.spec();
+    for (i, e) in prepared.iter().enumerate() {
+        e.check_steps(spec, i)?;
+    }
     let mut controllers = genomes
         .iter()
         .enumerate()
