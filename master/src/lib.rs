@@ -5,4 +5,5 @@
 //! Vickrey fitness-thresholding transform, and (as they land) the generation
 //! loop, the farm of workers and the command-line interface.
 
+pub mod eval;
 pub mod optim;

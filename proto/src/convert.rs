@@ -371,11 +371,11 @@ pub fn epoch_from_wire(index: usize, e: &wire::Epoch) -> Result<EpochDesc, Conve
         seed: e.seed,
     };
     if let Err(err) = desc.validate(index) {
-        let common::epoch::EpochError::Invalid { field, .. } = &err;
-        return Err(ConvertError::new(
-            format!("epochs[{index}].{field}"),
-            err.to_string(),
-        ));
+        let field = match &err {
+            common::epoch::EpochError::Invalid { field, .. } => format!("epochs[{index}].{field}"),
+            _ => format!("epochs[{index}]"),
+        };
+        return Err(ConvertError::new(field, err.to_string()));
     }
     Ok(desc)
 }

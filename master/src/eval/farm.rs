@@ -1,0 +1,1015 @@
+//! The gRPC farm: schedules a job's genomes in batches onto workers.
+//!
+//! Scheduling, per job (one generation):
+//! - Workers are `host:port` names; a name resolving to several addresses
+//!   counts as several workers. Names are re-resolved every
+//!   [`FarmConfig::resolve_every`]. One channel per worker address.
+//! - A worker is admitted after a handshake (`Hello`: same protocol version
+//!   and fingerprint). A worker that fails is retried with exponential
+//!   backoff ([`FarmConfig::backoff_min`] .. [`FarmConfig::backoff_max`])
+//!   and re-admitted once its handshake succeeds again.
+//! - Batches are cut when a worker has room (at most
+//!   [`FarmConfig::max_in_flight`] requests each), sized from its measured
+//!   throughput to take about [`FarmConfig::target_batch`] of compute.
+//! - Every request has a deadline: `deadline_factor` times its expected
+//!   time, at least `min_deadline`. A failed or timed-out batch goes back to
+//!   the front of the queue and on to another worker.
+//! - At the tail, a worker with nothing in flight duplicates the oldest
+//!   outstanding batch (once per batch); the first answer wins; a second
+//!   answer must be bit-identical or the farm fails loudly
+//!   ([`EvalError::Nondeterministic`]). Copies that answer after their job
+//!   ended are compared at the next job.
+//! - Results are reassembled in genome order.
+//! - If no worker can serve for [`FarmConfig::worker_wait`], the job fails
+//!   with [`EvalError::NoWorkers`] naming every worker's last error.
+
+use std::collections::{HashMap, VecDeque};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use common::{Experiment, GenomeEval};
+use proto::convert::{check_peer, decode_reply, encode_request, ExperimentHash, WorkerInfo};
+use proto::wire;
+use proto::wire::evaluator_client::EvaluatorClient;
+use tokio::sync::mpsc;
+use tonic::metadata::{Ascii, MetadataValue};
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint, Identity};
+use tracing::Instrument;
+
+use super::{bitwise_difference, EvalError, EvalJob, Evaluator, WorkerStats};
+
+/// How the farm finds, talks to and schedules workers.
+#[derive(Debug, Clone)]
+pub struct FarmConfig {
+    /// Worker names, `host:port` each (a name may resolve to several
+    /// addresses: each is a worker).
+    pub workers: Vec<String>,
+    /// How long the farm waits with no worker able to serve before the job
+    /// fails (default 60 s).
+    pub worker_wait: Duration,
+    /// Bearer token sent to workers.
+    pub token: Option<String>,
+    /// CA certificate (PEM) to verify workers' TLS certificates; enables TLS.
+    pub tls_ca: Option<PathBuf>,
+    /// Client certificate (PEM) for mutual TLS (with `tls_key`).
+    pub tls_cert: Option<PathBuf>,
+    /// Client key (PEM) for mutual TLS (with `tls_cert`).
+    pub tls_key: Option<PathBuf>,
+    /// Name to verify in the workers' certificates (default: each worker's
+    /// host name as configured).
+    pub tls_domain: Option<String>,
+    /// Compute time a batch should take on its worker (default 100 ms; the
+    /// aim is 50-200 ms).
+    pub target_batch: Duration,
+    /// Requests in flight per worker (default 2).
+    pub max_in_flight: usize,
+    /// Shortest request deadline (default 10 s).
+    pub min_deadline: Duration,
+    /// A request's deadline is this many times its expected time (default 10).
+    pub deadline_factor: f64,
+    /// Timeout of a connection attempt and of a handshake (default 2 s).
+    pub connect_timeout: Duration,
+    /// First retry delay after a worker fails (default 250 ms).
+    pub backoff_min: Duration,
+    /// Longest retry delay (default 5 s).
+    pub backoff_max: Duration,
+    /// How often names are re-resolved (default 10 s).
+    pub resolve_every: Duration,
+    /// Attempts a batch may be rejected (INVALID_ARGUMENT and the like)
+    /// before the job fails (default 3).
+    pub max_rejections: u32,
+    /// Largest message sent or received, bytes (default 64 MiB; workers cap
+    /// requests themselves).
+    pub max_message_bytes: usize,
+}
+
+impl Default for FarmConfig {
+    fn default() -> Self {
+        Self {
+            workers: Vec::new(),
+            worker_wait: Duration::from_secs(60),
+            token: None,
+            tls_ca: None,
+            tls_cert: None,
+            tls_key: None,
+            tls_domain: None,
+            target_batch: Duration::from_millis(100),
+            max_in_flight: 2,
+            min_deadline: Duration::from_secs(10),
+            deadline_factor: 10.0,
+            connect_timeout: Duration::from_secs(2),
+            backoff_min: Duration::from_millis(250),
+            backoff_max: Duration::from_secs(5),
+            resolve_every: Duration::from_secs(10),
+            max_rejections: 3,
+            max_message_bytes: 64 << 20,
+        }
+    }
+}
+
+impl FarmConfig {
+    fn validate(&self) -> Result<(), EvalError> {
+        let bad = |m: String| Err(EvalError::Config(m));
+        if self.workers.is_empty() {
+            return bad("--workers: give at least one host:port".into());
+        }
+        for w in &self.workers {
+            match w.rsplit_once(':') {
+                Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok() => {}
+                _ => {
+                    return bad(format!(
+                        "--workers: `{w}` is not host:port (e.g. node1:50051)"
+                    ))
+                }
+            }
+        }
+        if self.max_in_flight == 0 {
+            return bad("max_in_flight must be at least 1".into());
+        }
+        if !(self.deadline_factor.is_finite() && self.deadline_factor >= 1.0) {
+            return bad(format!(
+                "deadline_factor {} must be at least 1",
+                self.deadline_factor
+            ));
+        }
+        if self.tls_cert.is_some() != self.tls_key.is_some() {
+            return bad("--tls-cert and --tls-key go together".into());
+        }
+        if self.tls_cert.is_some() && self.tls_ca.is_none() {
+            return bad(
+                "--tls-cert needs --tls-ca (the CA that signed the workers' certificates)".into(),
+            );
+        }
+        if let Some(t) = &self.token {
+            if t.is_empty() || MetadataValue::<Ascii>::try_from(format!("Bearer {t}")).is_err() {
+                return bad("--token-file: the token must be non-empty printable ASCII".into());
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Adds `authorization: Bearer <token>` to every call.
+#[derive(Debug, Clone)]
+struct Bearer(Option<MetadataValue<Ascii>>);
+
+impl tonic::service::Interceptor for Bearer {
+    fn call(&mut self, mut req: tonic::Request<()>) -> Result<tonic::Request<()>, tonic::Status> {
+        if let Some(v) = &self.0 {
+            req.metadata_mut().insert("authorization", v.clone());
+        }
+        Ok(req)
+    }
+}
+
+type Client = EvaluatorClient<InterceptedService<Channel, Bearer>>;
+
+#[derive(Debug, Clone, PartialEq)]
+enum State {
+    /// Not yet handshaken (or to be probed now).
+    Probe,
+    /// A probe is running.
+    Probing,
+    /// Admitted.
+    Ready,
+    /// Failed; probed again at `until`.
+    Backoff { until: Instant },
+    /// No longer among the resolved addresses.
+    Gone,
+}
+
+#[derive(Debug)]
+struct Slot {
+    name: String,
+    addr: SocketAddr,
+    client: Client,
+    state: State,
+    failures_in_row: u32,
+    info: Option<WorkerInfo>,
+    knows: Option<ExperimentHash>,
+    /// Genome evaluations per second of the whole worker (smoothed).
+    rate: Option<f64>,
+    in_flight: usize,
+    last_done: Option<Instant>,
+    last_error: String,
+    stats: WorkerStats,
+    latency_sum: Duration,
+}
+
+impl Slot {
+    fn label(&self) -> String {
+        if self.name.starts_with(&self.addr.to_string()) {
+            self.name.clone()
+        } else {
+            format!("{} ({})", self.name, self.addr)
+        }
+    }
+
+    fn state_name(&self) -> String {
+        match &self.state {
+            State::Ready => "ready".into(),
+            State::Probe | State::Probing if self.info.is_none() && self.last_error.is_empty() => {
+                "connecting".into()
+            }
+            State::Gone => "gone".into(),
+            _ => format!("unavailable: {}", self.last_error),
+        }
+    }
+}
+
+/// Why one attempt failed, as the scheduler sees it.
+#[derive(Debug)]
+enum Failure {
+    /// The worker does not hold the experiment: resend with it.
+    UnknownExperiment,
+    /// The worker refused the request as invalid (counts towards
+    /// `max_rejections`).
+    Rejected(String),
+    /// Transport error, timeout, overload, garbage reply: try elsewhere.
+    Worker(String),
+}
+
+#[derive(Debug)]
+struct AttemptDone {
+    attempt: u64,
+    slot: usize,
+    result: Result<Vec<GenomeEval>, Failure>,
+}
+
+#[derive(Debug)]
+struct ProbeDone {
+    slot: usize,
+    result: Result<WorkerInfo, String>,
+}
+
+#[derive(Debug, Clone)]
+struct Attempt {
+    job: u64,
+    batch: usize,
+    slot: usize,
+    started: Instant,
+    with_experiment: bool,
+}
+
+#[derive(Debug, Clone)]
+struct Batch {
+    start: usize,
+    end: usize,
+    done_by: Option<usize>,
+    copies: usize,
+    failed_before: bool,
+    rejections: u32,
+    duplicated: bool,
+}
+
+/// Results of the last finished job, kept to check late duplicate answers.
+#[derive(Debug)]
+struct Finished {
+    job: u64,
+    generation: u64,
+    batches: Vec<Batch>,
+    results: Vec<GenomeEval>,
+}
+
+/// The gRPC cluster as an [`Evaluator`]. It owns a small tokio runtime for
+/// network I/O and blocks on it per job.
+#[derive(Debug)]
+pub struct Farm {
+    rt: tokio::runtime::Runtime,
+    config: FarmConfig,
+    tls: Option<ClientTlsConfig>,
+    bearer: Bearer,
+    slots: Vec<Slot>,
+    last_resolve: Option<Instant>,
+    attempts: HashMap<u64, Attempt>,
+    next_attempt: u64,
+    next_job: u64,
+    done_tx: mpsc::UnboundedSender<AttemptDone>,
+    done_rx: mpsc::UnboundedReceiver<AttemptDone>,
+    probe_tx: mpsc::UnboundedSender<ProbeDone>,
+    probe_rx: mpsc::UnboundedReceiver<ProbeDone>,
+    finished: Option<Finished>,
+    /// The experiment hashes computed so far (by pointer of the Arc).
+    hashes: Vec<(Arc<Experiment>, ExperimentHash)>,
+}
+
+impl Farm {
+    /// Validate `config`, resolve the workers and start handshaking with
+    /// them. Does not wait for workers: a job waits (up to `worker_wait`).
+    pub fn connect(config: FarmConfig) -> Result<Farm, EvalError> {
+        config.validate()?;
+        let tls = match &config.tls_ca {
+            None => None,
+            Some(ca) => {
+                let read = |p: &PathBuf, flag: &str| {
+                    std::fs::read(p)
+                        .map_err(|e| EvalError::Config(format!("--{flag} {}: {e}", p.display())))
+                };
+                let mut tls = ClientTlsConfig::new()
+                    .ca_certificate(Certificate::from_pem(read(ca, "tls-ca")?));
+                if let (Some(c), Some(k)) = (&config.tls_cert, &config.tls_key) {
+                    tls = tls.identity(Identity::from_pem(
+                        read(c, "tls-cert")?,
+                        read(k, "tls-key")?,
+                    ));
+                }
+                Some(tls)
+            }
+        };
+        let bearer = Bearer(
+            config
+                .token
+                .as_ref()
+                .and_then(|t| MetadataValue::try_from(format!("Bearer {t}")).ok()),
+        );
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .thread_name("farm-io")
+            .enable_all()
+            .build()
+            .map_err(|e| EvalError::Start(format!("tokio runtime: {e}")))?;
+        let (done_tx, done_rx) = mpsc::unbounded_channel();
+        let (probe_tx, probe_rx) = mpsc::unbounded_channel();
+        let mut farm = Farm {
+            rt,
+            config,
+            tls,
+            bearer,
+            slots: Vec::new(),
+            last_resolve: None,
+            attempts: HashMap::new(),
+            next_attempt: 0,
+            next_job: 0,
+            done_tx,
+            done_rx,
+            probe_tx,
+            probe_rx,
+            finished: None,
+            hashes: Vec::new(),
+        };
+        farm.resolve()?;
+        farm.start_probes();
+        Ok(farm)
+    }
+
+    /// Resolve every name; add new addresses, mark vanished ones gone.
+    fn resolve(&mut self) -> Result<(), EvalError> {
+        self.last_resolve = Some(Instant::now());
+        let names = self.config.workers.clone();
+        for name in names {
+            let found: Result<Vec<SocketAddr>, _> = self
+                .rt
+                .block_on(async {
+                    tokio::time::timeout(
+                        Duration::from_secs(2),
+                        tokio::net::lookup_host(name.as_str()),
+                    )
+                    .await
+                })
+                .map_err(|_| "timed out".to_string())
+                .and_then(|r| r.map(|it| it.collect()).map_err(|e| e.to_string()));
+            let mut addrs = match found {
+                Ok(a) => a,
+                Err(e) => {
+                    tracing::warn!(worker = %name, "cannot resolve: {e}");
+                    continue;
+                }
+            };
+            addrs.sort();
+            addrs.dedup();
+            for slot in self.slots.iter_mut().filter(|s| s.name == name) {
+                if !addrs.contains(&slot.addr) && slot.state != State::Gone {
+                    tracing::info!(worker = %slot.label(), "no longer resolved: gone");
+                    slot.state = State::Gone;
+                } else if addrs.contains(&slot.addr) && slot.state == State::Gone {
+                    slot.state = State::Probe;
+                }
+            }
+            for addr in addrs {
+                if !self.slots.iter().any(|s| s.name == name && s.addr == addr) {
+                    let slot = self.new_slot(&name, addr)?;
+                    tracing::info!(worker = %slot.label(), "new worker address");
+                    self.slots.push(slot);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn new_slot(&self, name: &str, addr: SocketAddr) -> Result<Slot, EvalError> {
+        let host = name.rsplit_once(':').map_or(name, |(h, _)| h).to_string();
+        let scheme = if self.tls.is_some() { "https" } else { "http" };
+        let mut endpoint = Endpoint::from_shared(format!("{scheme}://{addr}"))
+            .map_err(|e| EvalError::Config(format!("worker {name}: {e}")))?
+            .connect_timeout(self.config.connect_timeout)
+            .tcp_nodelay(true)
+            .http2_keep_alive_interval(Duration::from_secs(10))
+            .keep_alive_timeout(Duration::from_secs(20));
+        if let Some(tls) = &self.tls {
+            let domain = self
+                .config
+                .tls_domain
+                .clone()
+                .unwrap_or_else(|| host.clone());
+            endpoint = endpoint
+                .tls_config(tls.clone().domain_name(domain))
+                .map_err(|e| EvalError::Config(format!("worker {name}: TLS: {e}")))?;
+        }
+        // Entering the runtime: a lazy channel spawns its connection task.
+        let _guard = self.rt.enter();
+        let channel = endpoint.connect_lazy();
+        let client = EvaluatorClient::with_interceptor(channel, self.bearer.clone())
+            .max_decoding_message_size(self.config.max_message_bytes)
+            .max_encoding_message_size(self.config.max_message_bytes);
+        let label = if name.starts_with(&addr.to_string()) {
+            name.to_string()
+        } else {
+            format!("{name} ({addr})")
+        };
+        Ok(Slot {
+            name: name.to_string(),
+            addr,
+            client,
+            state: State::Probe,
+            failures_in_row: 0,
+            info: None,
+            knows: None,
+            rate: None,
+            in_flight: 0,
+            last_done: None,
+            last_error: String::new(),
+            stats: WorkerStats {
+                worker: label,
+                ..Default::default()
+            },
+            latency_sum: Duration::ZERO,
+        })
+    }
+
+    /// Start a handshake with every worker due for one.
+    fn start_probes(&mut self) {
+        let now = Instant::now();
+        for (i, slot) in self.slots.iter_mut().enumerate() {
+            let due = match slot.state {
+                State::Probe => true,
+                State::Backoff { until } => now >= until && slot.in_flight == 0,
+                _ => false,
+            };
+            if !due {
+                continue;
+            }
+            slot.state = State::Probing;
+            let mut client = slot.client.clone();
+            let tx = self.probe_tx.clone();
+            let timeout = self.config.connect_timeout;
+            let label = slot.label();
+            self.rt.spawn(async move {
+                let hello = wire::HelloRequest {
+                    protocol_version: proto::PROTOCOL_VERSION,
+                    fingerprint: proto::FINGERPRINT.to_string(),
+                    client: format!("master pid {}", std::process::id()),
+                };
+                let mut req = tonic::Request::new(hello);
+                req.set_timeout(timeout);
+                let result = match tokio::time::timeout(timeout, client.hello(req)).await {
+                    Err(_) => Err(format!("handshake timed out after {timeout:?}")),
+                    Ok(Err(status)) => Err(status_text(&status)),
+                    Ok(Ok(reply)) => match WorkerInfo::try_from(reply.into_inner()) {
+                        Err(e) => Err(format!("bad handshake reply: {e}")),
+                        Ok(info) => check_peer(
+                            "master",
+                            (proto::PROTOCOL_VERSION, proto::FINGERPRINT),
+                            "worker",
+                            (info.protocol_version, &info.fingerprint),
+                        )
+                        .map(|()| info)
+                        .map_err(|e| e.to_string()),
+                    },
+                };
+                if let Err(e) = &result {
+                    tracing::debug!(worker = %label, "handshake failed: {e}");
+                }
+                let _ = tx.send(ProbeDone { slot: i, result });
+            });
+        }
+    }
+
+    fn on_probe(&mut self, p: ProbeDone) {
+        let backoff = self.backoff_for(p.slot);
+        let slot = &mut self.slots[p.slot];
+        if slot.state != State::Probing {
+            return;
+        }
+        match p.result {
+            Ok(info) => {
+                tracing::info!(worker = %slot.label(), cores = info.cores, id = %info.worker_id, "worker admitted");
+                if slot.info.as_ref().map(|i| &i.worker_id) != Some(&info.worker_id) {
+                    // A new process: it holds nothing.
+                    slot.knows = None;
+                }
+                slot.info = Some(info);
+                slot.state = State::Ready;
+                slot.failures_in_row = 0;
+                slot.last_error.clear();
+            }
+            Err(e) => {
+                slot.last_error = e;
+                slot.failures_in_row = slot.failures_in_row.saturating_add(1);
+                slot.state = State::Backoff {
+                    until: Instant::now() + backoff,
+                };
+            }
+        }
+    }
+
+    fn backoff_for(&self, slot: usize) -> Duration {
+        let k = self.slots[slot].failures_in_row.min(16);
+        let d = self.config.backoff_min.saturating_mul(1u32 << k);
+        d.min(self.config.backoff_max)
+    }
+
+    fn fail_slot(&mut self, slot: usize, error: String) {
+        let backoff = self.backoff_for(slot);
+        let s = &mut self.slots[slot];
+        s.stats.failures += 1;
+        tracing::warn!(worker = %s.label(), "request failed: {error}; retrying in {backoff:?}");
+        s.last_error = error;
+        s.failures_in_row = s.failures_in_row.saturating_add(1);
+        if s.state == State::Ready {
+            s.state = State::Backoff {
+                until: Instant::now() + backoff,
+            };
+        }
+    }
+
+    fn hash_of(&mut self, exp: &Arc<Experiment>) -> ExperimentHash {
+        if let Some((_, h)) = self.hashes.iter().find(|(e, _)| Arc::ptr_eq(e, exp)) {
+            return *h;
+        }
+        let h = ExperimentHash::of(exp);
+        self.hashes.push((exp.clone(), h));
+        if self.hashes.len() > 4 {
+            self.hashes.remove(0);
+        }
+        h
+    }
+
+    /// Genomes per batch for `slot`: about `target_batch` of its compute.
+    fn batch_size(&self, slot: usize, remaining: usize) -> usize {
+        let s = &self.slots[slot];
+        let cores = s.info.as_ref().map_or(1, |i| i.cores as usize).max(1);
+        let cap = s
+            .info
+            .as_ref()
+            .map_or(usize::MAX, |i| i.limits.max_genomes as usize);
+        let n = match s.rate {
+            // Unknown speed: one genome per core, a quick measurement.
+            None => cores,
+            Some(rate) => (rate * self.config.target_batch.as_secs_f64()).round() as usize,
+        };
+        n.clamp(1, cap.max(1)).min(remaining)
+    }
+
+    fn deadline_for(&self, slot: usize, genomes: usize) -> Duration {
+        let s = &self.slots[slot];
+        let expected = match s.rate {
+            Some(rate) if rate > 0.0 => Duration::from_secs_f64(
+                (genomes as f64 / rate
+                    * self.config.deadline_factor
+                    * self.config.max_in_flight as f64)
+                    .min(86_400.0),
+            ),
+            _ => Duration::ZERO,
+        };
+        expected.max(self.config.min_deadline)
+    }
+
+    /// Send batch `b` of the current job to `slot`.
+    #[allow(clippy::too_many_arguments)]
+    fn dispatch(
+        &mut self,
+        job_id: u64,
+        job: &EvalJob,
+        hash: ExperimentHash,
+        batches: &mut [Batch],
+        b: usize,
+        slot: usize,
+        duplicate: bool,
+    ) {
+        let (start, end) = (batches[b].start, batches[b].end);
+        batches[b].copies += 1;
+        let with_experiment = self.slots[slot].knows != Some(hash);
+        let attempt_id = self.next_attempt;
+        self.next_attempt += 1;
+        let req = encode_request(
+            &job.experiment,
+            hash,
+            with_experiment,
+            &job.epochs,
+            &job.genomes[start..end],
+            job.generation,
+            attempt_id,
+        );
+        let deadline = self.deadline_for(slot, end - start);
+        let s = &mut self.slots[slot];
+        s.in_flight += 1;
+        if duplicate {
+            s.stats.duplicates += 1;
+        } else if batches[b].failed_before {
+            s.stats.retries += 1;
+        }
+        self.attempts.insert(
+            attempt_id,
+            Attempt {
+                job: job_id,
+                batch: b,
+                slot,
+                started: Instant::now(),
+                with_experiment,
+            },
+        );
+        let mut client = s.client.clone();
+        let tx = self.done_tx.clone();
+        let n_genomes = end - start;
+        let n_epochs = job.epochs.len();
+        let span = tracing::debug_span!(
+            "batch",
+            generation = job.generation,
+            attempt = attempt_id,
+            worker = %s.stats.worker,
+            genomes = n_genomes,
+            first = start,
+            duplicate
+        );
+        self.rt.spawn(
+            async move {
+                let mut request = tonic::Request::new(req);
+                request.set_timeout(deadline);
+                let result = match tokio::time::timeout(deadline, client.evaluate(request)).await {
+                    Err(_) => Err(Failure::Worker(format!("deadline of {deadline:?} passed"))),
+                    Ok(Err(status)) => Err(classify(&status)),
+                    Ok(Ok(reply)) => decode_reply(reply.into_inner(), n_genomes, n_epochs)
+                        .map_err(|e| Failure::Worker(format!("bad reply: {e}"))),
+                };
+                tracing::debug!(ok = result.is_ok(), "batch done");
+                let _ = tx.send(AttemptDone {
+                    attempt: attempt_id,
+                    slot,
+                    result,
+                });
+            }
+            .instrument(span),
+        );
+    }
+
+    /// Book an answered attempt's latency and throughput on its slot.
+    fn account(&mut self, a: &Attempt, slot: usize, genomes: usize) {
+        let now = Instant::now();
+        let s = &mut self.slots[slot];
+        let latency = now - a.started;
+        s.stats.batches += 1;
+        s.stats.evaluations += genomes as u64;
+        s.latency_sum += latency;
+        s.stats.mean_latency = s.latency_sum / u32::try_from(s.stats.batches).unwrap_or(u32::MAX);
+        // Service time: since this attempt started or the previous answer,
+        // whichever is later (with two in flight, latency includes queueing).
+        let since = s.last_done.map_or(a.started, |t| t.max(a.started));
+        let service = (now - since).as_secs_f64().max(1e-4);
+        let rate = genomes as f64 / service;
+        s.rate = Some(match s.rate {
+            None => rate,
+            Some(old) => 0.7 * old + 0.3 * rate,
+        });
+        s.last_done = Some(now);
+    }
+
+    /// Handle an answer that belongs to an earlier job (a late duplicate).
+    fn on_late(&mut self, done: AttemptDone, a: Attempt) -> Result<(), EvalError> {
+        self.slots[done.slot].in_flight = self.slots[done.slot].in_flight.saturating_sub(1);
+        let Ok(evals) = done.result else {
+            return Ok(());
+        };
+        let n = evals.len();
+        self.account(&a, done.slot, n);
+        let Some(f) = &self.finished else {
+            return Ok(());
+        };
+        if f.job != a.job {
+            return Ok(());
+        }
+        let b = &f.batches[a.batch];
+        for (k, e) in evals.iter().enumerate() {
+            if let Some(what) = bitwise_difference(&f.results[b.start + k], e) {
+                let first = b
+                    .done_by
+                    .map_or("?".to_string(), |s| self.slots[s].stats.worker.clone());
+                let err = EvalError::Nondeterministic {
+                    genome: b.start + k,
+                    generation: f.generation,
+                    first_worker: first,
+                    second_worker: self.slots[done.slot].stats.worker.clone(),
+                    what,
+                };
+                tracing::error!("{err}");
+                return Err(err);
+            }
+        }
+        Ok(())
+    }
+
+    fn run_job(&mut self, job: &EvalJob) -> Result<Vec<GenomeEval>, EvalError> {
+        let n = job.genomes.len();
+        if n == 0 {
+            return Ok(Vec::new());
+        }
+        if job.epochs.is_empty() {
+            return Err(common::EvalError::NoEpochs.into());
+        }
+        let job_id = self.next_job;
+        self.next_job += 1;
+        let hash = self.hash_of(&job.experiment);
+        let mut results: Vec<Option<GenomeEval>> = vec![None; n];
+        let mut remaining = n;
+        let mut batches: Vec<Batch> = Vec::new();
+        let mut requeue: VecDeque<usize> = VecDeque::new();
+        let mut cursor = 0usize;
+        let mut idle_since: Option<Instant> = None;
+
+        loop {
+            // Late answers and probes that arrived meanwhile.
+            while let Ok(p) = self.probe_rx.try_recv() {
+                self.on_probe(p);
+            }
+            if self
+                .last_resolve
+                .is_none_or(|t| t.elapsed() >= self.config.resolve_every)
+            {
+                self.resolve()?;
+            }
+            self.start_probes();
+
+            // Dispatch onto every worker with room, least loaded first.
+            loop {
+                let mut candidates: Vec<usize> = (0..self.slots.len())
+                    .filter(|&i| {
+                        self.slots[i].state == State::Ready
+                            && self.slots[i].in_flight < self.config.max_in_flight
+                    })
+                    .collect();
+                candidates.sort_by_key(|&i| (self.slots[i].in_flight, i));
+                let Some(&slot) = candidates.first() else {
+                    break;
+                };
+                if let Some(b) = requeue.pop_front() {
+                    if batches[b].done_by.is_none() {
+                        self.dispatch(job_id, job, hash, &mut batches, b, slot, false);
+                    }
+                    continue;
+                }
+                if cursor < n {
+                    let size = self.batch_size(slot, n - cursor);
+                    batches.push(Batch {
+                        start: cursor,
+                        end: cursor + size,
+                        done_by: None,
+                        copies: 0,
+                        failed_before: false,
+                        rejections: 0,
+                        duplicated: false,
+                    });
+                    cursor += size;
+                    let b = batches.len() - 1;
+                    self.dispatch(job_id, job, hash, &mut batches, b, slot, false);
+                    continue;
+                }
+                // Tail: an idle worker duplicates the oldest outstanding batch.
+                if self.slots[slot].in_flight > 0 {
+                    break;
+                }
+                let mut oldest: Option<(Instant, usize)> = None;
+                for a in self.attempts.values() {
+                    if a.job == job_id
+                        && a.slot != slot
+                        && batches[a.batch].done_by.is_none()
+                        && !batches[a.batch].duplicated
+                        && oldest.is_none_or(|(t, _)| a.started < t)
+                    {
+                        oldest = Some((a.started, a.batch));
+                    }
+                }
+                let Some((_, b)) = oldest else { break };
+                batches[b].duplicated = true;
+                self.dispatch(job_id, job, hash, &mut batches, b, slot, true);
+            }
+
+            if remaining == 0 {
+                break;
+            }
+
+            // Nobody can serve: wait, up to worker_wait.
+            let serving = self.slots.iter().any(|s| s.state == State::Ready)
+                || self.attempts.values().any(|a| a.job == job_id);
+            if serving {
+                idle_since = None;
+            } else {
+                let since = *idle_since.get_or_insert_with(Instant::now);
+                if since.elapsed() >= self.config.worker_wait {
+                    let detail = self
+                        .slots
+                        .iter()
+                        .map(|s| format!("{}: {}", s.label(), s.state_name()))
+                        .collect::<Vec<_>>()
+                        .join("; ");
+                    let detail = if detail.is_empty() {
+                        format!(
+                            "no worker name resolved ({})",
+                            self.config.workers.join(", ")
+                        )
+                    } else {
+                        detail
+                    };
+                    return Err(EvalError::NoWorkers {
+                        waited: self.config.worker_wait,
+                        detail,
+                    });
+                }
+            }
+
+            // Wait for the next event (an answer, a probe, a timer).
+            let tick = self.next_timer();
+            let (rt, done_rx, probe_rx) = (&self.rt, &mut self.done_rx, &mut self.probe_rx);
+            let event = rt.block_on(async {
+                tokio::select! {
+                    Some(d) = done_rx.recv() => Some(Ok(d)),
+                    Some(p) = probe_rx.recv() => Some(Err(p)),
+                    _ = tokio::time::sleep(tick) => None,
+                }
+            });
+            let done = match event {
+                None => continue,
+                Some(Err(p)) => {
+                    self.on_probe(p);
+                    continue;
+                }
+                Some(Ok(d)) => d,
+            };
+            let Some(a) = self.attempts.remove(&done.attempt) else {
+                continue;
+            };
+            if a.job != job_id {
+                self.on_late(done, a)?;
+                continue;
+            }
+            self.slots[done.slot].in_flight = self.slots[done.slot].in_flight.saturating_sub(1);
+            let b = a.batch;
+            batches[b].copies = batches[b].copies.saturating_sub(1);
+            match done.result {
+                Ok(evals) => {
+                    self.account(&a, done.slot, evals.len());
+                    if a.with_experiment {
+                        self.slots[done.slot].knows = Some(hash);
+                    }
+                    let start = batches[b].start;
+                    match batches[b].done_by {
+                        None => {
+                            for (k, e) in evals.into_iter().enumerate() {
+                                results[start + k] = Some(e);
+                            }
+                            remaining -= batches[b].end - start;
+                            batches[b].done_by = Some(done.slot);
+                        }
+                        Some(first) => {
+                            for (k, e) in evals.iter().enumerate() {
+                                let held = results[start + k].as_ref();
+                                if let Some(what) = held.and_then(|h| bitwise_difference(h, e)) {
+                                    let err = EvalError::Nondeterministic {
+                                        genome: start + k,
+                                        generation: job.generation,
+                                        first_worker: self.slots[first].stats.worker.clone(),
+                                        second_worker: self.slots[done.slot].stats.worker.clone(),
+                                        what,
+                                    };
+                                    tracing::error!("{err}");
+                                    return Err(err);
+                                }
+                            }
+                        }
+                    }
+                }
+                Err(Failure::UnknownExperiment) => {
+                    self.slots[done.slot].knows = None;
+                    if batches[b].done_by.is_none() && batches[b].copies == 0 {
+                        requeue.push_front(b);
+                    }
+                }
+                Err(Failure::Rejected(message)) => {
+                    batches[b].rejections += 1;
+                    self.slots[done.slot].stats.failures += 1;
+                    if batches[b].rejections >= self.config.max_rejections {
+                        return Err(EvalError::Rejected {
+                            first: batches[b].start,
+                            end: batches[b].end,
+                            attempts: batches[b].rejections,
+                            worker: self.slots[done.slot].stats.worker.clone(),
+                            message,
+                        });
+                    }
+                    tracing::warn!(worker = %self.slots[done.slot].label(), "batch rejected: {message}");
+                    batches[b].failed_before = true;
+                    if batches[b].done_by.is_none() && batches[b].copies == 0 {
+                        requeue.push_front(b);
+                    }
+                }
+                Err(Failure::Worker(e)) => {
+                    self.fail_slot(done.slot, e);
+                    batches[b].failed_before = true;
+                    batches[b].duplicated = false;
+                    if batches[b].done_by.is_none() && batches[b].copies == 0 {
+                        requeue.push_front(b);
+                    }
+                }
+            }
+        }
+        let results: Vec<GenomeEval> = results.into_iter().flatten().collect();
+        self.finished = Some(Finished {
+            job: job_id,
+            generation: job.generation,
+            batches,
+            results: results.clone(),
+        });
+        // Copies still in flight stay in `attempts`: their answers arrive
+        // during a later job and are checked against `finished`.
+        Ok(results)
+    }
+
+    /// How long to sleep at most before looking again (backoff expiries,
+    /// re-resolution, the worker-wait limit).
+    fn next_timer(&self) -> Duration {
+        let now = Instant::now();
+        let mut t = Duration::from_millis(500);
+        for s in &self.slots {
+            if let State::Backoff { until } = s.state {
+                t = t.min(until.saturating_duration_since(now));
+            }
+        }
+        t.max(Duration::from_millis(5))
+    }
+}
+
+/// A status as one line: code and message.
+fn status_text(s: &tonic::Status) -> String {
+    format!("{:?}: {}", s.code(), s.message())
+}
+
+fn classify(s: &tonic::Status) -> Failure {
+    use tonic::Code;
+    match s.code() {
+        Code::FailedPrecondition if s.message().starts_with("unknown experiment") => {
+            Failure::UnknownExperiment
+        }
+        Code::InvalidArgument | Code::OutOfRange | Code::Unimplemented => {
+            Failure::Rejected(status_text(s))
+        }
+        _ => Failure::Worker(status_text(s)),
+    }
+}
+
+impl Evaluator for Farm {
+    fn evaluate(&mut self, job: &EvalJob) -> Result<Vec<GenomeEval>, EvalError> {
+        let span = tracing::info_span!(
+            "generation",
+            generation = job.generation,
+            genomes = job.genomes.len()
+        );
+        let _enter = span.enter();
+        self.run_job(job)
+    }
+
+    fn stats(&self) -> Vec<WorkerStats> {
+        self.slots
+            .iter()
+            .map(|s| {
+                let mut st = s.stats.clone();
+                st.state = s.state_name();
+                st
+            })
+            .collect()
+    }
+
+    fn describe(&self) -> String {
+        let ready = self
+            .slots
+            .iter()
+            .filter(|s| s.state == State::Ready)
+            .count();
+        format!(
+            "gRPC farm: {} worker address(es) from {} ({} ready)",
+            self.slots.len(),
+            self.config.workers.join(","),
+            ready
+        )
+    }
+}

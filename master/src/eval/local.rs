@@ -1,0 +1,107 @@
+//! The in-process evaluator: a rayon pool over the genomes.
+
+use std::time::{Duration, Instant};
+
+use common::GenomeEval;
+use rayon::prelude::*;
+
+use super::{EvalError, EvalJob, Evaluator, WorkerStats};
+
+/// Evaluates in this process on a dedicated rayon pool (all cores by
+/// default). Results in genome order; bit-identical to the farm's.
+#[derive(Debug)]
+pub struct LocalPool {
+    pool: rayon::ThreadPool,
+    threads: usize,
+    stats: WorkerStats,
+    busy: Duration,
+}
+
+impl LocalPool {
+    /// A pool of `threads` threads (`None`: the available cores).
+    pub fn new(threads: Option<usize>) -> Result<Self, EvalError> {
+        let threads = match threads {
+            Some(0) => return Err(EvalError::Config("--threads must be at least 1".into())),
+            Some(n) => n,
+            None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        };
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("local-eval-{i}"))
+            .build()
+            .map_err(|e| EvalError::Start(e.to_string()))?;
+        Ok(Self {
+            pool,
+            threads,
+            stats: WorkerStats {
+                worker: "local".into(),
+                state: "ready".into(),
+                ..Default::default()
+            },
+            busy: Duration::ZERO,
+        })
+    }
+
+    /// Threads of the pool.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+}
+
+/// Evaluate `job` on the current rayon pool, one task per genome, results
+/// in genome order (the epochs are prepared once for the whole job).
+pub(crate) fn evaluate_in_pool(job: &EvalJob) -> Result<Vec<GenomeEval>, EvalError> {
+    let exp = &*job.experiment;
+    if job.epochs.is_empty() {
+        return Err(common::EvalError::NoEpochs.into());
+    }
+    let prepared =
+        common::PreparedEpoch::all(exp.spec(), &job.epochs).map_err(common::EvalError::from)?;
+    let per_genome: Vec<Result<Vec<GenomeEval>, common::EvalError>> = job
+        .genomes
+        .par_iter()
+        .with_max_len(1)
+        .enumerate()
+        .map(|(i, g)| {
+            common::eval::evaluate_prepared(exp, &prepared, std::slice::from_ref(g)).map_err(|e| {
+                match e {
+                    common::EvalError::Genome { source, .. } => {
+                        common::EvalError::Genome { index: i, source }
+                    }
+                    other => other,
+                }
+            })
+        })
+        .collect();
+    let mut out = Vec::with_capacity(job.genomes.len());
+    for r in per_genome {
+        out.extend(r?);
+    }
+    Ok(out)
+}
+
+impl Evaluator for LocalPool {
+    fn evaluate(&mut self, job: &EvalJob) -> Result<Vec<GenomeEval>, EvalError> {
+        let _span = tracing::info_span!(
+            "generation",
+            generation = job.generation,
+            genomes = job.genomes.len()
+        )
+        .entered();
+        let start = Instant::now();
+        let out = self.pool.install(|| evaluate_in_pool(job))?;
+        self.busy += start.elapsed();
+        self.stats.batches += 1;
+        self.stats.evaluations += out.len() as u64;
+        self.stats.mean_latency = self.busy / u32::try_from(self.stats.batches).unwrap_or(u32::MAX);
+        Ok(out)
+    }
+
+    fn stats(&self) -> Vec<WorkerStats> {
+        vec![self.stats.clone()]
+    }
+
+    fn describe(&self) -> String {
+        format!("in-process, {} threads", self.threads)
+    }
+}
