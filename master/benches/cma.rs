@@ -1,18 +1,73 @@
 //! Ask + tell overhead of CMA-ES per evaluation, at n = 200 and n = 1000.
 //!
-//! One iteration is one generation (ask, a sphere evaluation that costs
-//! `O(n)` per candidate, tell); criterion's throughput is in evaluations, so
-//! the time per evaluation is `1 / thrpt`. The lazy eigendecomposition runs
-//! at its normal rate inside the measurement, so its cost is amortised as in
-//! a real run. The state is warmed up for some generations first so that
-//! `C` is no longer the identity.
+//! One iteration is one generation (ask, an `O(n)` quadratic per
+//! candidate, tell); the reported time is the *CPU time of the benchmark
+//! thread* (`CLOCK_THREAD_CPUTIME_ID`), so that a loaded machine does not
+//! inflate it, and the throughput is in evaluations: time per evaluation is
+//! `1 / thrpt`. The lazy eigendecomposition runs at its normal rate inside
+//! the measurement, so its cost is amortised as in a real run. The state is
+//! warmed up for 20 generations first. `eigen/<n>` times one nalgebra
+//! symmetric eigendecomposition, for reference.
 
+use std::time::Duration;
+
+use criterion::measurement::{Measurement, ValueFormatter};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use master::optim::cma::{CmaEs, CmaOptions, CovarianceMode};
 use master::optim::vickrey::positional;
-use master::optim::Optimizer;
+use master::optim::{CandidateId, Optimizer};
+use nalgebra::{DMatrix, SymmetricEigen};
 
-fn generation(es: &mut CmaEs, raw: &mut Vec<(master::optim::CandidateId, f64)>) {
+#[repr(C)]
+struct Timespec {
+    tv_sec: i64,
+    tv_nsec: i64,
+}
+
+extern "C" {
+    fn clock_gettime(clock: i32, tp: *mut Timespec) -> i32;
+}
+
+const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+
+fn thread_cpu_time() -> Duration {
+    let mut ts = Timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; the call only writes it.
+    let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID) failed");
+    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
+}
+
+/// Thread CPU time as a criterion measurement.
+struct CpuTime;
+
+impl Measurement for CpuTime {
+    type Intermediate = Duration;
+    type Value = Duration;
+    fn start(&self) -> Duration {
+        thread_cpu_time()
+    }
+    fn end(&self, i: Duration) -> Duration {
+        thread_cpu_time().saturating_sub(i)
+    }
+    fn add(&self, a: &Duration, b: &Duration) -> Duration {
+        *a + *b
+    }
+    fn zero(&self) -> Duration {
+        Duration::ZERO
+    }
+    fn to_f64(&self, v: &Duration) -> f64 {
+        v.as_nanos() as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        criterion::measurement::WallTime.formatter()
+    }
+}
+
+fn generation(es: &mut CmaEs, raw: &mut Vec<(CandidateId, f64)>) {
     let cands = es.ask().expect("ask");
     raw.clear();
     for c in &cands {
@@ -30,15 +85,15 @@ fn generation(es: &mut CmaEs, raw: &mut Vec<(master::optim::CandidateId, f64)>) 
     es.tell(&positional(raw).expect("finite")).expect("tell");
 }
 
-fn bench(c: &mut Criterion) {
+fn bench(c: &mut Criterion<CpuTime>) {
     let mut group = c.benchmark_group("cma_ask_tell");
-    group.sample_size(20);
+    group.sample_size(10);
     for &(n, mode, factor, label) in &[
         (200usize, CovarianceMode::Full, 1.0, "full_pycma_gap"),
-        (200, CovarianceMode::Full, 10.0, "full_gap_x10"),
+        (200, CovarianceMode::Full, 20.0, "full_default_gap_x20"),
         (200, CovarianceMode::Separable, 1.0, "separable"),
         (1000, CovarianceMode::Full, 1.0, "full_pycma_gap"),
-        (1000, CovarianceMode::Full, 10.0, "full_gap_x10"),
+        (1000, CovarianceMode::Full, 20.0, "full_default_gap_x20"),
         (1000, CovarianceMode::Separable, 1.0, "separable"),
     ] {
         let mut es = CmaOptions::new(vec![1.0; n], 0.5)
@@ -60,7 +115,22 @@ fn bench(c: &mut Criterion) {
         });
     }
     group.finish();
+
+    let mut group = c.benchmark_group("eigen");
+    group.sample_size(10);
+    for n in [200usize, 1000] {
+        let a = DMatrix::<f64>::from_fn(n, n, |i, j| ((i * 7 + j * 13) % 17) as f64 / 17.0);
+        let spd = &a * a.transpose() + DMatrix::<f64>::identity(n, n);
+        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| SymmetricEigen::new(spd.clone()))
+        });
+    }
+    group.finish();
 }
 
-criterion_group!(benches, bench);
+criterion_group! {
+    name = benches;
+    config = Criterion::default().with_measurement(CpuTime);
+    targets = bench
+}
 criterion_main!(benches);

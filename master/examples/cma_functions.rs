@@ -51,6 +51,10 @@ struct Args {
     /// Evaluation budget per run.
     #[arg(long, default_value_t = 2_000_000)]
     max_evals: u64,
+    /// Multiplier on pycma's lazy eigendecomposition gap (default: the
+    /// library's default).
+    #[arg(long)]
+    eigen_gap_factor: Option<f64>,
     /// Target fitness (strict).
     #[arg(long, default_value_t = 1e-8)]
     target: f64,
@@ -94,9 +98,12 @@ fn run(args: &Args, seed: u64) -> Result<Option<u64>> {
     let x0: Vec<f64> = (0..n)
         .map(|_| rng.random_range(-box_half..box_half))
         .collect();
-    let base = CmaOptions::new(x0, sigma0)
+    let mut base = CmaOptions::new(x0, sigma0)
         .seed(seed.wrapping_add(1_000))
         .max_evaluations(args.max_evals);
+    if let Some(f) = args.eigen_gap_factor {
+        base = base.eigen_gap_factor(f);
+    }
     let mut opt: Box<dyn Optimizer> = if args.ipop || rastrigin {
         Box::new(
             RestartOptions::ipop(base)

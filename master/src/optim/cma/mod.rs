@@ -6,7 +6,8 @@
 //! uses by default, and its strategy parameters as pycma 4.x computes them
 //! (see [`params`]). The eigendecomposition of `C` (nalgebra) is lazy: it is
 //! refreshed when `eigen_gap_factor / (c_1 + c_μ) / n / 10` generations of
-//! updates have accumulated, pycma's rule scaled by an option.
+//! updates have accumulated, pycma's rule scaled by an option (default 20,
+//! see [`CmaOptions::eigen_gap_factor`]; 1 is pycma's rate).
 //!
 //! Ranking: candidates are sorted by `(fitness, tie_break)`, then by their
 //! position in the generation. Only the ranking and the told values enter the

@@ -42,6 +42,12 @@ pub struct CmaOptions {
     /// Multiplier on pycma's lazy eigendecomposition gap
     /// `1/(c1+cμ)/n/10` generations: 1 = pycma's rate, larger = rarer
     /// decompositions (cheaper, slightly staler sampling). > 0.
+    ///
+    /// Default 20: nalgebra's eigensolver is slower than LAPACK (5 ms of
+    /// CPU at n = 200), so at pycma's rate it costs about 130 µs per
+    /// evaluation at n = 200; at 20× it costs under 20 µs, and the median
+    /// evaluations to 1e-8 moved by less than 4% at n = 10 (sphere,
+    /// ellipsoid, rosenbrock, 51 seeds) and 1.2% on the n = 40 ellipsoid.
     pub eigen_gap_factor: f64,
     /// Identifier of the first candidate; the rest follow consecutively.
     pub first_candidate_id: u64,
@@ -78,7 +84,7 @@ impl CmaOptions {
             seed: 0,
             covariance: CovarianceMode::Full,
             active: true,
-            eigen_gap_factor: 1.0,
+            eigen_gap_factor: DEFAULT_EIGEN_GAP_FACTOR,
             first_candidate_id: 0,
             max_evaluations: None,
             max_generations: None,
@@ -240,6 +246,9 @@ impl CmaOptions {
         Ok(CmaEs::from_valid_options(self))
     }
 }
+
+/// Default of [`CmaOptions::eigen_gap_factor`].
+pub const DEFAULT_EIGEN_GAP_FACTOR: f64 = 20.0;
 
 /// `λ = 4 + ⌊3 ln n⌋`.
 pub fn default_population_size(n: usize) -> usize {

@@ -39,7 +39,8 @@ pub struct RestartOptions {
     pub base: CmaOptions,
     /// IPOP or BIPOP.
     pub strategy: RestartStrategy,
-    /// Maximum number of restarts after the first run (pycma: 9).
+    /// Maximum number of large-population restarts after the first run
+    /// (pycma: 9); BIPOP's small runs do not count.
     pub max_restarts: u32,
     /// Population multiplier between large runs (pycma `incpopsize`: 2).
     pub population_factor: f64,
@@ -161,7 +162,7 @@ impl Restarts {
     pub fn current(&self) -> &CmaEs {
         &self.current
     }
-    /// Restarts done (0 during the first run).
+    /// Restarts done, small BIPOP runs included (0 during the first run).
     pub fn restarts(&self) -> u32 {
         self.restarts
     }
@@ -189,8 +190,11 @@ impl Restarts {
         }
         self.evals_before += evals;
         self.generations_before += self.current.generation();
+        let small = self.opts.strategy == RestartStrategy::Bipop
+            && self.small_evals < self.large_evals.max(1);
+        // As pycma: only large runs count against `max_restarts`.
         let terminal = matches!(reason, StopReason::TargetFitness | StopReason::MaxEvals)
-            || self.restarts >= self.opts.max_restarts;
+            || (!small && self.large_runs >= self.opts.max_restarts);
         if terminal {
             self.stop = Some(reason);
             return;
@@ -208,8 +212,6 @@ impl Restarts {
                 .collect();
         }
         let factor = self.opts.population_factor;
-        let small = self.opts.strategy == RestartStrategy::Bipop
-            && self.small_evals < self.large_evals.max(1);
         if small {
             let u1: f64 = self.rng.random();
             let u2: f64 = self.rng.random();

@@ -283,6 +283,7 @@ fn eigendecomposition_is_lazy_at_pycma_rate() {
     // n = 100: pycma's gap 1/(c1+cmu)/n/10 is about 1.2 generations.
     let mut es = CmaOptions::new(vec![0.5; 100], 0.5)
         .seed(1)
+        .eigen_gap_factor(1.0)
         .build()
         .unwrap();
     let gap = es.params().pycma_eigen_gap();
@@ -298,13 +299,17 @@ fn eigendecomposition_is_lazy_at_pycma_rate() {
     );
     let mut slow = CmaOptions::new(vec![0.5; 100], 0.5)
         .seed(1)
-        .eigen_gap_factor(10.0)
         .build()
         .unwrap();
+    assert_eq!(slow.options().eigen_gap_factor, 20.0);
     for _ in 0..100 {
         generation(&mut slow);
     }
-    assert!(slow.eigendecompositions() <= (100.0 / (10.0 * gap)) as u64 + 1);
+    let slow_d = slow.eigendecompositions();
+    assert!(
+        slow_d >= 1 && slow_d <= (100.0 / (20.0 * gap)) as u64 + 1,
+        "{slow_d}"
+    );
 }
 
 #[test]
