@@ -1,16 +1,118 @@
-//! Criterion benches of the controllers (one epoch per controller once the
-//! epoch runner exists).
+//! Criterion benches: one epoch (`T = 200` steps of sensors, controller and
+//! kinematics) per controller, and one controller step alone.
+//!
+//! `cargo bench -p common --bench epoch`
+//!
+//! The epoch benches use *stationary* genomes (readout / output weights 0,
+//! so the wheels stay at 0 and the robot never collides): every epoch then
+//! simulates all 200 steps, and the controller still does all its work
+//! (the ESN reservoir and NEAT's hidden nodes run on the real sensor
+//! readings). The oracle's epoch is the reference for a moving robot.
 
-use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use std::hint::black_box;
 
-fn bench_tanh(c: &mut Criterion) {
-    let mut xs: Vec<f32> = (0..100).map(|i| (i as f32 - 50.0) * 0.1).collect();
-    c.bench_function("tanh_100", |b| {
-        b.iter(|| {
-            common::controller::tanh::tanh_in_place(black_box(&mut xs));
-        })
-    });
+use common::controller::esn::EsnSpec;
+use common::controller::mlp::MlpSpec;
+use common::controller::neat::{random_desc, NeatSpec};
+use common::controller::{build, Controller, ControllerSpec};
+use common::epoch::{epochs, run_epoch, PreparedEpoch};
+use common::oracle::Oracle;
+use common::{Experiment, ExperimentSpec, Genome};
+use criterion::{criterion_group, criterion_main, Criterion};
+
+const SEED: u64 = 2009;
+
+fn setup(controller: ControllerSpec) -> (Experiment, PreparedEpoch) {
+    let spec = ExperimentSpec {
+        controller,
+        ..ExperimentSpec::default()
+    };
+    let exp = Experiment::new(spec, SEED).expect("the bench spec is valid");
+    let desc = epochs(exp.spec(), SEED, "bench", 0, 1)[0];
+    let epoch = PreparedEpoch::new(exp.spec(), &desc, 0).expect("a drawn epoch is valid");
+    (exp, epoch)
 }
 
-criterion_group!(benches, bench_tanh);
+fn stationary(spec: &ControllerSpec) -> Genome {
+    match spec.genome_len() {
+        Some(n) => Genome::Dense(vec![0.0; n]),
+        None => {
+            let mut d = random_desc(50, 5, 7);
+            for l in &mut d.links {
+                if l.to == 9 || l.to == 10 {
+                    l.weight = 0.0; // outputs stay at sig(0) = 0.5: wheels 0
+                }
+            }
+            Genome::Neat(d)
+        }
+    }
+}
+
+fn bench_epochs(c: &mut Criterion) {
+    let esn = |n: usize| {
+        ControllerSpec::Esn(EsnSpec {
+            n,
+            ..EsnSpec::default()
+        })
+    };
+    let cases = [
+        ("mlp", ControllerSpec::Mlp(MlpSpec::default())),
+        ("esn50", esn(50)),
+        ("esn100", esn(100)),
+        ("esn200", esn(200)),
+        ("neat50", ControllerSpec::Neat(NeatSpec::default())),
+    ];
+    let mut group = c.benchmark_group("epoch_T200");
+    for (name, controller) in cases {
+        let (exp, epoch) = setup(controller);
+        let spec = exp.spec();
+        let mut ctl = build(
+            &spec.controller,
+            exp.context(),
+            &stationary(&spec.controller),
+        )
+        .expect("the bench genome is valid");
+        let out = run_epoch(spec, &epoch, ctl.as_mut(), None);
+        assert_eq!(
+            out.collided_at, None,
+            "{name}: the stationary robot must not collide"
+        );
+        group.bench_function(name, |b| {
+            b.iter(|| black_box(run_epoch(spec, &epoch, ctl.as_mut(), None)))
+        });
+    }
+    let (exp, epoch) = setup(ControllerSpec::Mlp(MlpSpec::default()));
+    let mut oracle = Oracle::new(exp.spec());
+    group.bench_function("oracle_moving", |b| {
+        b.iter(|| black_box(run_epoch(exp.spec(), &epoch, &mut oracle, None)))
+    });
+    group.finish();
+}
+
+fn bench_controller_step(c: &mut Criterion) {
+    let mut group = c.benchmark_group("controller_step");
+    let sensors = [0.1f32, 0.7, 0.0, 0.3, 0.9, 0.2, 0.0, 0.5];
+    let esn100 = ControllerSpec::Esn(EsnSpec::default());
+    let mlp = ControllerSpec::Mlp(MlpSpec::default());
+    let neat = ControllerSpec::Neat(NeatSpec::default());
+    for (name, spec, genome) in [
+        ("mlp", mlp, Genome::Dense(vec![0.1; 46])),
+        ("esn100", esn100, Genome::Dense(vec![0.01; 200])),
+        ("neat50", neat, Genome::Neat(random_desc(50, 5, 7))),
+    ] {
+        let (exp, _) = setup(spec);
+        let mut ctl: Box<dyn Controller + Send> =
+            build(&exp.spec().controller, exp.context(), &genome).expect("valid genome");
+        let mut wheels = [0.0f32; 2];
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                ctl.step(black_box(&sensors), &mut wheels);
+                black_box(wheels)
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_epochs, bench_controller_step);
 criterion_main!(benches);

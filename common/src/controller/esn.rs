@@ -29,9 +29,10 @@
 //!   `wheel[o] = tanh(acc)`. (Eight partial sums let the readout use 8-wide
 //!   SIMD within one controller instead of one long dependency chain.)
 //!
-//! The hot path stores `W` as CSR (`row_ptr`, `cols`, `vals`) with the `f32`
-//! rounding of the canonical `f64` values (a CSC scatter, same order per
-//! unit, measured slower here), and `W_in` column-major (`8 x N`,
+//! The hot path stores `W` in sliced ELL (8 units a slice, each unit's
+//! non-zeros in ascending column order, padded with `0·x[N]` terms, `x[N] =
+//! 0`, which change no bit) with the `f32` rounding of the canonical `f64`
+//! values, and `W_in` column-major (`8 x N`,
 //! so that the input term is 8 vectorised passes over the units, each unit
 //! still summing in ascending `k`). A lane version keeps these layouts and
 //! makes the state `[N][K]`, so each non-zero is one broadcast multiply-add
@@ -299,13 +300,22 @@ fn spectral_radius(n: usize, entries: &[(u32, u32, f64)]) -> Result<f64, Control
         .fold(0.0, f64::max))
 }
 
-/// A built ESN controller: the reservoir in `f32` CSR, the readout, the state.
+/// Rows of `W` per slice of the sliced-ELL layout.
+const SLICE: usize = 8;
+
+/// A built ESN controller: the reservoir in `f32` sliced ELL, the readout,
+/// the state.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Esn {
     n: usize,
-    /// CSR of `W`: row `i` is `row_ptr[i]..row_ptr[i + 1]` in `cols`/`vals`,
-    /// columns ascending.
-    row_ptr: Vec<u32>,
+    /// Non-zeros of `W`.
+    nnz: usize,
+    /// Sliced ELL of `W`: slice `s` (units `8s..8s + 8`) has `len_s =
+    /// (slice_ptr[s + 1] - slice_ptr[s]) / 8` columns; entry `(c, r)` (the
+    /// `c`-th non-zero of unit `8s + r`, in ascending column order) is at
+    /// `slice_ptr[s] + 8c + r` in `cols`/`vals`. Shorter rows are padded
+    /// with `(column N, value 0)`, and `x[N]` is always 0.
+    slice_ptr: Vec<u32>,
     cols: Vec<u32>,
     vals: Vec<f32>,
     /// `W_in`, column-major: `W_in[i][k]` at `N·k + i`.
@@ -314,9 +324,9 @@ pub struct Esn {
     w_out: Vec<f32>,
     /// Direct links `W_d` (row-major `2 x 8`) and output biases.
     direct: Option<([f32; N_WHEELS * N_SENSORS], [f32; N_WHEELS])>,
-    /// `x(t-1)` before a step, `x(t)` after.
+    /// `x(t-1)` before a step, `x(t)` after; `N + 1` entries, the last 0.
     x: Vec<f32>,
-    /// Scratch for the next state.
+    /// Scratch for the next state, one entry per slice row (`8·⌈N/8⌉`).
     next: Vec<f32>,
 }
 
@@ -340,16 +350,28 @@ impl Esn {
         }
         let g = dense_f32(genome)?;
         let n = spec.n;
-        // CSR straight from the (row, column)-sorted entries.
-        let mut row_ptr = vec![0u32; n + 1];
-        for &(i, _, _) in &reservoir.w {
-            row_ptr[i as usize + 1] += 1;
+        // Sliced ELL from the (row, column)-sorted entries.
+        let mut rows: Vec<Vec<(u32, f32)>> = vec![Vec::new(); n];
+        for &(i, j, v) in &reservoir.w {
+            rows[i as usize].push((j, v as f32));
         }
-        for i in 0..n {
-            row_ptr[i + 1] += row_ptr[i];
+        let slices = n.div_ceil(SLICE);
+        let mut slice_ptr = Vec::with_capacity(slices + 1);
+        let (mut cols, mut vals) = (Vec::new(), Vec::new());
+        slice_ptr.push(0u32);
+        for s in 0..slices {
+            let units = s * SLICE..((s + 1) * SLICE).min(n);
+            let len = rows[units.clone()].iter().map(Vec::len).max().unwrap_or(0);
+            for c in 0..len {
+                for r in 0..SLICE {
+                    let entry = rows.get(s * SLICE + r).and_then(|row| row.get(c));
+                    let (j, v) = entry.copied().unwrap_or((n as u32, 0.0));
+                    cols.push(j);
+                    vals.push(v);
+                }
+            }
+            slice_ptr.push(cols.len() as u32);
         }
-        let cols = reservoir.w.iter().map(|&(_, j, _)| j).collect();
-        let vals = reservoir.w.iter().map(|&(_, _, v)| v as f32).collect();
         let mut w_in_t = vec![0.0f32; n * N_SENSORS];
         for (idx, &v) in reservoir.w_in.iter().enumerate() {
             let (i, k) = (idx / N_SENSORS, idx % N_SENSORS);
@@ -365,14 +387,15 @@ impl Esn {
         });
         Ok(Self {
             n,
-            row_ptr,
+            nnz: reservoir.w.len(),
+            slice_ptr,
             cols,
             vals,
             w_in_t,
             w_out,
             direct,
-            x: vec![0.0; n],
-            next: vec![0.0; n],
+            x: vec![0.0; n + 1],
+            next: vec![0.0; slices * SLICE],
         })
     }
 
@@ -383,12 +406,12 @@ impl Esn {
 
     /// The current reservoir state `x(t)`.
     pub fn state(&self) -> &[f32] {
-        &self.x
+        &self.x[..self.n]
     }
 
     /// Non-zeros of `W`.
     pub fn nonzeros(&self) -> usize {
-        self.vals.len()
+        self.nnz
     }
 }
 
@@ -405,22 +428,33 @@ impl Controller for Esn {
                 *a += w * s;
             }
         }
-        for (i, a) in self.next.iter_mut().enumerate() {
-            let (lo, hi) = (self.row_ptr[i] as usize, self.row_ptr[i + 1] as usize);
-            let mut acc = *a;
-            for (&j, &w) in self.cols[lo..hi].iter().zip(&self.vals[lo..hi]) {
-                acc += w * self.x[j as usize];
+        // Eight units at a time, so that eight independent sums are in flight
+        // and the loop length changes only once per slice. A padding term
+        // adds 0·0 = +0, which leaves the sum bitwise unchanged: a sum that
+        // starts at +0 is never -0 under round-to-nearest.
+        for (s, out) in self.next.chunks_exact_mut(SLICE).enumerate() {
+            let (lo, hi) = (self.slice_ptr[s] as usize, self.slice_ptr[s + 1] as usize);
+            let mut acc = [0.0f32; SLICE];
+            acc.copy_from_slice(out);
+            for (cs, vs) in self.cols[lo..hi]
+                .chunks_exact(SLICE)
+                .zip(self.vals[lo..hi].chunks_exact(SLICE))
+            {
+                for r in 0..SLICE {
+                    acc[r] += vs[r] * self.x[cs[r] as usize];
+                }
             }
-            *a = acc;
+            out.copy_from_slice(&acc);
         }
-        tanh_in_place(&mut self.next);
-        std::mem::swap(&mut self.x, &mut self.next);
+        tanh_in_place(&mut self.next[..n]);
+        self.x[..n].copy_from_slice(&self.next[..n]);
+        let x = &self.x[..n];
         for (o, (wheel, w_out)) in wheels
             .iter_mut()
             .zip(self.w_out.chunks_exact(n))
             .enumerate()
         {
-            let mut acc = readout(w_out, &self.x);
+            let mut acc = readout(w_out, x);
             if let Some((wd, b)) = &self.direct {
                 for (w, s) in wd[o * N_SENSORS..(o + 1) * N_SENSORS].iter().zip(sensors) {
                     acc += w * s;
@@ -549,7 +583,7 @@ mod tests {
         let mut a = Esn::new(&s, &r, &g).unwrap();
         let mut b = a.clone();
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        for v in b.x.iter_mut() {
+        for v in b.x[..100].iter_mut() {
             *v = 2.0 * rng.random::<f32>() - 1.0;
         }
         let dist = |a: &Esn, b: &Esn| {
@@ -619,6 +653,69 @@ mod tests {
         }
         esn.reset();
         assert!(esn.state().iter().all(|&v| v == 0.0));
+    }
+
+    /// The documented arithmetic, written plainly (row by row, CSR).
+    fn reference_step(
+        r: &Reservoir,
+        g: &[f64],
+        direct: bool,
+        x: &[f32],
+        s: &[f32; 8],
+    ) -> (Vec<f32>, [f32; 2]) {
+        let n = r.n;
+        let mut next = vec![0.0f32; n];
+        for (i, a) in next.iter_mut().enumerate() {
+            let mut acc = 0.0f32;
+            for (k, sk) in s.iter().enumerate() {
+                acc += r.w_in[8 * i + k] as f32 * sk;
+            }
+            for &(_, j, v) in r.w.iter().filter(|e| e.0 as usize == i) {
+                acc += v as f32 * x[j as usize];
+            }
+            *a = tanh(acc);
+        }
+        let mut wheels = [0.0f32; 2];
+        for (o, wheel) in wheels.iter_mut().enumerate() {
+            let w: Vec<f32> = g[n * o..n * (o + 1)].iter().map(|&v| v as f32).collect();
+            let mut acc = readout(&w, &next);
+            if direct {
+                for (k, sk) in s.iter().enumerate() {
+                    acc += g[2 * n + 8 * o + k] as f32 * sk;
+                }
+                acc += g[2 * n + 16 + o] as f32;
+            }
+            *wheel = tanh(acc);
+        }
+        (next, wheels)
+    }
+
+    #[test]
+    fn esn_fast_step_is_bitwise_the_documented_arithmetic() {
+        for (n, direct) in [(100, false), (37, true), (200, true)] {
+            let s = EsnSpec {
+                n,
+                direct_links: direct,
+                ..EsnSpec::default()
+            };
+            let r = Reservoir::generate(&s, n as u64).unwrap();
+            let mut rng = ChaCha8Rng::seed_from_u64(3);
+            let g: Vec<f64> = (0..s.genome_len())
+                .map(|_| rng.random::<f64>() * 2.0 - 1.0)
+                .collect();
+            let mut esn = Esn::new(&s, &r, &g).unwrap();
+            let mut x = vec![0.0f32; n];
+            let mut wheels = [0.0f32; 2];
+            for t in 0..60 {
+                let sensors: [f32; 8] = std::array::from_fn(|_| rng.random());
+                esn.step(&sensors, &mut wheels);
+                let (nx, w) = reference_step(&r, &g, direct, &x, &sensors);
+                x = nx;
+                let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(esn.state()), bits(&x), "n = {n}, step {t}: state");
+                assert_eq!(bits(&wheels), bits(&w), "n = {n}, step {t}: wheels");
+            }
+        }
     }
 
     #[test]
