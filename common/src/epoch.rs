@@ -116,9 +116,13 @@ impl PreparedEpoch {
     /// `desc` is validated (`index` names it in the error).
     pub fn new(spec: &ExperimentSpec, desc: &EpochDesc, index: usize) -> Result<Self, EpochError> {
         desc.validate(index)?;
+        let mut maze = Maze::new(&spec.maze, desc.d, desc.d_prime);
+        // Cover the sensors' reach and a step at twice v_max.
+        let r = &spec.robot;
+        maze.build_grid(r.radius + spec.sensors.range.max(2.0 * r.v_max * r.dt));
         Ok(Self {
             desc: *desc,
-            maze: Maze::new(&spec.maze, desc.d, desc.d_prime),
+            maze,
             noise: EpochNoise::new(spec, desc.seed),
         })
     }

@@ -64,16 +64,48 @@ pub fn segment_segment_distance(p: &Segment, q: &Segment) -> f64 {
 }
 
 /// A circular arc: centre `c`, radius `r > 0`, from angle `start` sweeping
-/// `sweep` radians (counter-clockwise when positive, `|sweep| < 2π`).
+/// `sweep` radians (counter-clockwise when positive). The unit directions
+/// and end points are cached at construction, so distance queries need no
+/// trigonometry.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Arc {
+    /// Centre, m.
     pub c: Vec2,
+    /// Radius, m.
     pub r: f64,
+    /// Angle of the first end seen from the centre, rad.
     pub start: f64,
+    /// Signed swept angle, rad.
     pub sweep: f64,
+    u0: Vec2,
+    u1: Vec2,
+    e0: Vec2,
+    e1: Vec2,
 }
 
 impl Arc {
+    /// The arc from angle `start` sweeping `sweep` on the circle `(c, r)`.
+    pub fn new(c: Vec2, r: f64, start: f64, sweep: f64) -> Self {
+        let (s0, c0) = start.sin_cos();
+        let (s1, c1) = (start + sweep).sin_cos();
+        Self::with_ends(c, r, start, sweep, [c0, s0], [c1, s1])
+    }
+
+    /// The same, with the unit directions of the two ends from the centre
+    /// given (when the caller knows them without trigonometry).
+    pub fn with_ends(c: Vec2, r: f64, start: f64, sweep: f64, u0: Vec2, u1: Vec2) -> Self {
+        Self {
+            c,
+            r,
+            start,
+            sweep,
+            u0,
+            u1,
+            e0: [c[0] + r * u0[0], c[1] + r * u0[1]],
+            e1: [c[0] + r * u1[0], c[1] + r * u1[1]],
+        }
+    }
+
     /// The point at angle `phi` on the arc's circle.
     #[inline]
     pub fn point_at(&self, phi: f64) -> Vec2 {
@@ -86,24 +118,24 @@ impl Arc {
     /// The arc's end points.
     #[inline]
     pub fn ends(&self) -> (Vec2, Vec2) {
-        (
-            self.point_at(self.start),
-            self.point_at(self.start + self.sweep),
-        )
+        (self.e0, self.e1)
     }
 
     /// Whether direction `v` from the centre (any length > 0) lies within
-    /// the swept angular range.
+    /// the swept angular range (ends included).
     #[inline]
     fn covers_direction(&self, v: Vec2) -> bool {
-        let u0 = [self.start.cos(), self.start.sin()];
-        // Angle from u0 to v in the sweep direction, in [0, 2π).
         let sign = if self.sweep >= 0.0 { 1.0 } else { -1.0 };
-        let mut a = (sign * cross(u0, v)).atan2(dot(u0, v));
-        if a < 0.0 {
-            a += std::f64::consts::TAU;
+        let a = self.sweep.abs();
+        if a >= std::f64::consts::TAU {
+            true
+        } else if a <= std::f64::consts::PI {
+            sign * cross(self.u0, v) >= 0.0 && sign * cross(v, self.u1) >= 0.0
+        } else {
+            // Outside exactly when strictly inside the complementary arc
+            // (from u1 on to u0, less than π).
+            !(sign * cross(self.u1, v) > 0.0 && sign * cross(v, self.u0) > 0.0)
         }
-        a <= self.sweep.abs()
     }
 
     /// Distance from point `p` to the arc.
@@ -253,12 +285,7 @@ mod tests {
     #[test]
     fn arc_distance_by_hand() {
         // Quarter circle of radius 1 about the origin from (1,0) to (0,1).
-        let a = Arc {
-            c: [0.0, 0.0],
-            r: 1.0,
-            start: 0.0,
-            sweep: std::f64::consts::FRAC_PI_2,
-        };
+        let a = Arc::new([0.0, 0.0], 1.0, 0.0, std::f64::consts::FRAC_PI_2);
         // A vertical segment at x = 2 spanning the arc's height.
         assert!((a.segment_distance(&seg(2.0, -1.0, 2.0, 1.0)) - 1.0).abs() < 1e-15);
         // A segment through the arc.
@@ -270,10 +297,7 @@ mod tests {
         let want = 1.0 - 0.29f64.sqrt();
         assert!((a.segment_distance(&seg(0.5, -0.2, 0.5, 0.2)) - want).abs() < 1e-15);
         // Clockwise sweep covers the other quadrant: (1,0) to (0,-1).
-        let b = Arc {
-            sweep: -std::f64::consts::FRAC_PI_2,
-            ..a
-        };
+        let b = Arc::new([0.0, 0.0], 1.0, 0.0, -std::f64::consts::FRAC_PI_2);
         assert!((b.segment_distance(&seg(-1.0, 1.5, 1.0, 1.5)) - 1.5).abs() < 1e-15);
         assert!((b.point_distance([0.0, -2.0]) - 1.0).abs() < 1e-15);
     }
@@ -282,12 +306,13 @@ mod tests {
     fn arc_distance_matches_dense_sampling() {
         let mut rng = crate::seeds::rng(1, "geom-test", 0, 0);
         for _ in 0..2_000 {
-            let arc = Arc {
-                c: [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)],
-                r: rng.random_range(0.05..1.0),
-                start: rng.random_range(-4.0..4.0),
-                sweep: rng.random_range(-3.0..3.0),
-            };
+            // Sweeps beyond ±π exercise the complementary-arc test.
+            let arc = Arc::new(
+                [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)],
+                rng.random_range(0.05..1.0),
+                rng.random_range(-4.0..4.0),
+                rng.random_range(-6.0..6.0),
+            );
             let s = seg(
                 rng.random_range(-2.0..2.0),
                 rng.random_range(-2.0..2.0),

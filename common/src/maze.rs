@@ -68,6 +68,12 @@ pub struct Maze {
     pub east_closed: bool,
     /// All walls.
     pub walls: Vec<Segment>,
+    /// Each wall's bounding box (same order as `walls`), for broad phases.
+    pub wall_boxes: Vec<Rect>,
+    /// Broad-phase index of the walls by `x` (an accelerator only: without
+    /// it, or outside it, queries scan every wall). Not serialised.
+    #[serde(skip)]
+    pub grid: WallGrid,
     /// The target `x* = (b_t + w/2, -L + w/2)`, m.
     pub target: Vec2,
     /// The target-branch entry `z* = (b_t + w/2, w/2)`, m.
@@ -126,6 +132,15 @@ impl Maze {
             walls.push(Segment::new([x_end, 0.0], [x_end, w]));
         }
 
+        let wall_boxes = walls
+            .iter()
+            .map(|s| Rect {
+                x0: s.a[0].min(s.b[0]),
+                x1: s.a[0].max(s.b[0]),
+                y0: s.a[1].min(s.b[1]),
+                y1: s.a[1].max(s.b[1]),
+            })
+            .collect();
         let target_index = spec.target_branch - 1;
         let bt = branch_x[target_index];
         Self {
@@ -139,6 +154,8 @@ impl Maze {
             x_end,
             east_closed,
             walls,
+            wall_boxes,
+            grid: WallGrid::default(),
             target: [bt + 0.5 * w, -l + 0.5 * w],
             entry: [bt + 0.5 * w, 0.5 * w],
             target_region: Rect {
@@ -187,6 +204,29 @@ impl Maze {
         (dx * dx + dy * dy) / (self.unit * self.unit)
     }
 
+    /// Build the broad-phase index: cells of `w` along `x`, each listing the
+    /// walls within `margin` m of it (choose `margin` to cover the sensors'
+    /// reach and a step's sweep; larger queries fall back to a full scan).
+    pub fn build_grid(&mut self, margin: f64) {
+        self.grid = WallGrid::new(
+            &self.wall_boxes,
+            -margin,
+            self.x_end + margin,
+            self.width,
+            margin,
+        );
+    }
+
+    /// The walls (indices into `walls`) that may meet the x-range
+    /// `[x0, x1]`: a superset, from the grid when it covers the range.
+    #[inline]
+    pub fn candidates(&self, x0: f64, x1: f64) -> Candidates<'_> {
+        match self.grid.lookup(x0, x1) {
+            Some(list) => Candidates::List(list.iter()),
+            None => Candidates::All(0..self.walls.len() as u16),
+        }
+    }
+
     /// Bounding box of all walls, m.
     pub fn bounds(&self) -> Rect {
         Rect {
@@ -198,9 +238,119 @@ impl Maze {
     }
 }
 
+/// A 1-D grid of wall lists along `x`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct WallGrid {
+    x0: f64,
+    cell: f64,
+    margin: f64,
+    /// (start, end) into `idx` for each cell.
+    cells: Vec<(u32, u32)>,
+    idx: Vec<u16>,
+}
+
+impl WallGrid {
+    fn new(boxes: &[Rect], x0: f64, x1: f64, cell: f64, margin: f64) -> Self {
+        if !(cell > 0.0 && margin >= 0.0 && x1 > x0) || boxes.len() > u16::MAX as usize {
+            return Self::default();
+        }
+        let n = (((x1 - x0) / cell).ceil() as usize).clamp(1, 1 << 20);
+        let mut cells = Vec::with_capacity(n);
+        let mut idx = Vec::new();
+        for c in 0..n {
+            let cx0 = x0 + c as f64 * cell - margin;
+            let cx1 = x0 + (c + 1) as f64 * cell + margin;
+            let start = idx.len() as u32;
+            for (i, b) in boxes.iter().enumerate() {
+                if b.x1 >= cx0 && b.x0 <= cx1 {
+                    idx.push(i as u16);
+                }
+            }
+            cells.push((start, idx.len() as u32));
+        }
+        Self {
+            x0,
+            cell,
+            margin,
+            cells,
+            idx,
+        }
+    }
+
+    /// The list of the cell holding the middle of `[a, b]`, if that cell
+    /// with its margin covers the whole range.
+    #[inline]
+    fn lookup(&self, a: f64, b: f64) -> Option<&[u16]> {
+        if self.cells.is_empty() {
+            return None;
+        }
+        let f = (0.5 * (a + b) - self.x0) / self.cell;
+        if !(f >= 0.0 && f < self.cells.len() as f64) {
+            return None;
+        }
+        let c = f as usize;
+        let cx0 = self.x0 + c as f64 * self.cell - self.margin;
+        let cx1 = self.x0 + (c + 1) as f64 * self.cell + self.margin;
+        if a < cx0 || b > cx1 {
+            return None;
+        }
+        let (s, e) = self.cells[c];
+        Some(&self.idx[s as usize..e as usize])
+    }
+}
+
+/// Wall indices from [`Maze::candidates`].
+pub enum Candidates<'a> {
+    /// From the grid.
+    List(std::slice::Iter<'a, u16>),
+    /// Every wall.
+    All(std::ops::Range<u16>),
+}
+
+impl Iterator for Candidates<'_> {
+    type Item = usize;
+    #[inline]
+    fn next(&mut self) -> Option<usize> {
+        match self {
+            Candidates::List(it) => it.next().map(|&i| i as usize),
+            Candidates::All(r) => r.next().map(usize::from),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn grid_candidates_cover_every_wall_in_range() {
+        // Every wall whose box meets a query range is among the candidates,
+        // with or without the grid, for many ranges.
+        let mut m = Maze::new(&MazeSpec::default(), 7.3, 0.4);
+        let all: Vec<Vec<usize>> = (0..500)
+            .map(|k| {
+                let a = -0.2 + k as f64 * 0.005;
+                let b = a + 0.15;
+                let mut v: Vec<usize> = m.candidates(a, b).collect();
+                v.sort();
+                v
+            })
+            .collect();
+        m.build_grid(0.08);
+        for (k, want_superset) in all.iter().enumerate() {
+            let a = -0.2 + k as f64 * 0.005;
+            let b = a + 0.15;
+            let got: Vec<usize> = m.candidates(a, b).collect();
+            for &i in want_superset {
+                let wb = m.wall_boxes[i];
+                if wb.x1 >= a && wb.x0 <= b {
+                    assert!(got.contains(&i), "wall {i} missing for [{a}, {b}]");
+                }
+            }
+        }
+        // The grid does prune: in the middle of the avenue only a few walls.
+        assert!(m.candidates(0.5, 0.6).count() <= 4);
+    }
 
     fn close(a: f64, b: f64) -> bool {
         (a - b).abs() < 1e-12

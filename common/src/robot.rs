@@ -93,15 +93,19 @@ pub fn advance(pose: Pose, v_left: f64, v_right: f64, axle: f64, dt: f64) -> (Po
         return (next, Path::Still);
     }
     let c = [pose.x - r * s0, pose.y + r * c0];
-    // Angle of the centre seen from the centre of curvature; it turns by
-    // dtheta whatever the sign of r.
-    let start = (pose.y - c[1]).atan2(pose.x - c[0]);
-    let path = Path::Arc(Arc {
+    // The robot's centre seen from the centre of curvature: direction
+    // sign(r) (sin θ, -cos θ), i.e. angle θ ∓ π/2; it turns by dtheta
+    // whatever the sign of r.
+    let k = r.signum();
+    let start = pose.theta - k * std::f64::consts::FRAC_PI_2;
+    let path = Path::Arc(Arc::with_ends(
         c,
-        r: r.abs(),
+        r.abs(),
         start,
-        sweep: dtheta,
-    });
+        dtheta,
+        [k * s0, -k * c0],
+        [k * s1, -k * c1],
+    ));
     (next, path)
 }
 
@@ -151,15 +155,14 @@ fn path_bounds(path: &Path, from: Vec2, to: Vec2) -> Rect {
 /// `radius` to a wall (a disc exactly tangent to a wall does not collide).
 pub fn collides(maze: &Maze, path: &Path, from: Vec2, to: Vec2, radius: f64) -> bool {
     let b = path_bounds(path, from, to);
-    maze.walls.iter().any(|w| {
-        let (wx0, wx1) = (w.a[0].min(w.b[0]), w.a[0].max(w.b[0]));
-        let (wy0, wy1) = (w.a[1].min(w.b[1]), w.a[1].max(w.b[1]));
+    maze.candidates(b.x0 - radius, b.x1 + radius).any(|i| {
+        let (w, wb) = (&maze.walls[i], &maze.wall_boxes[i]);
         // Broad phase: the wall's box against the path's box grown by the
         // radius. Only walls that pass it get the exact test.
-        wx0 < b.x1 + radius
-            && wx1 > b.x0 - radius
-            && wy0 < b.y1 + radius
-            && wy1 > b.y0 - radius
+        wb.x0 < b.x1 + radius
+            && wb.x1 > b.x0 - radius
+            && wb.y0 < b.y1 + radius
+            && wb.y1 > b.y0 - radius
             && path_distance(path, from, w) < radius
     })
 }

@@ -5,64 +5,103 @@
 
 use crate::controller::N_SENSORS;
 use crate::geom::ray_segment;
-use crate::maze::{Maze, Vec2};
+use crate::maze::{Maze, Rect, Segment, Vec2};
 use crate::robot::Pose;
 
 const DEG: f64 = std::f64::consts::PI / 180.0;
 
 /// One ray: where it leaves the body and where it points, both relative to
-/// the heading, rad, counter-clockwise positive.
+/// the heading, rad, counter-clockwise positive, with their unit vectors
+/// (`[cos, sin]`) in the robot's frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Ray {
     /// Angle of the ray's origin on the body's perimeter.
     pub position: f64,
     /// Direction of the ray.
     pub direction: f64,
+    /// `[cos, sin]` of `position`.
+    pub position_unit: Vec2,
+    /// `[cos, sin]` of `direction`.
+    pub direction_unit: Vec2,
 }
+
+const C675: f64 = 0.382_683_432_365_089_8; // cos 67.5° = sin 22.5°
+const S675: f64 = 0.923_879_532_511_286_7; // sin 67.5°
+const R2: f64 = std::f64::consts::FRAC_1_SQRT_2;
+const C15: f64 = 0.965_925_826_289_068_3;
+const S15: f64 = 0.258_819_045_102_520_8;
 
 /// SIMBAD's eight rays, in the controller's input order (SPEC §3 table).
 pub const RAYS: [Ray; N_SENSORS] = [
     Ray {
         position: 67.5 * DEG,
         direction: 90.0 * DEG,
+        position_unit: [C675, S675],
+        direction_unit: [0.0, 1.0],
     },
     Ray {
         position: 45.0 * DEG,
         direction: 45.0 * DEG,
+        position_unit: [R2, R2],
+        direction_unit: [R2, R2],
     },
     Ray {
         position: 15.0 * DEG,
         direction: 0.0,
+        position_unit: [C15, S15],
+        direction_unit: [1.0, 0.0],
     },
     Ray {
         position: -15.0 * DEG,
         direction: 0.0,
+        position_unit: [C15, -S15],
+        direction_unit: [1.0, 0.0],
     },
     Ray {
         position: -45.0 * DEG,
         direction: -45.0 * DEG,
+        position_unit: [R2, -R2],
+        direction_unit: [R2, -R2],
     },
     Ray {
         position: -67.5 * DEG,
         direction: -90.0 * DEG,
+        position_unit: [C675, -S675],
+        direction_unit: [0.0, -1.0],
     },
     Ray {
         position: 202.5 * DEG,
         direction: 180.0 * DEG,
+        position_unit: [-S675, -C675],
+        direction_unit: [-1.0, 0.0],
     },
     Ray {
         position: 157.5 * DEG,
         direction: 180.0 * DEG,
+        position_unit: [-S675, C675],
+        direction_unit: [-1.0, 0.0],
     },
 ];
 
 /// Origin (m) and unit direction of ray `ray` for a robot of `radius` m at
-/// `pose`.
+/// `pose`: the robot-frame unit vectors rotated by the heading.
 #[inline]
 pub fn ray_world(pose: &Pose, radius: f64, ray: &Ray) -> (Vec2, Vec2) {
-    let (sp, cp) = (pose.theta + ray.position).sin_cos();
-    let (sd, cd) = (pose.theta + ray.direction).sin_cos();
-    ([pose.x + radius * cp, pose.y + radius * sp], [cd, sd])
+    let (s, c) = pose.theta.sin_cos();
+    ray_world_rot(pose, radius, ray, s, c)
+}
+
+#[inline]
+fn ray_world_rot(pose: &Pose, radius: f64, ray: &Ray, s: f64, c: f64) -> (Vec2, Vec2) {
+    let [px, py] = ray.position_unit;
+    let [dx, dy] = ray.direction_unit;
+    (
+        [
+            pose.x + radius * (c * px - s * py),
+            pose.y + radius * (s * px + c * py),
+        ],
+        [c * dx - s * dy, s * dx + c * dy],
+    )
 }
 
 /// Distance (m) from each ray's origin to the first wall along it, if one
@@ -82,15 +121,12 @@ pub fn ray_distances(
         pose.y - reach,
         pose.y + reach,
     );
-    let mut near = [0usize; 64];
+    let mut near = [0usize; 32];
     let mut n_near = 0;
     let mut overflow = false;
-    for (i, w) in maze.walls.iter().enumerate() {
-        if w.a[0].min(w.b[0]) <= bx1
-            && w.a[0].max(w.b[0]) >= bx0
-            && w.a[1].min(w.b[1]) <= by1
-            && w.a[1].max(w.b[1]) >= by0
-        {
+    for i in maze.candidates(bx0, bx1) {
+        let w = &maze.wall_boxes[i];
+        if w.x0 <= bx1 && w.x1 >= bx0 && w.y0 <= by1 && w.y1 >= by0 {
             if n_near < near.len() {
                 near[n_near] = i;
                 n_near += 1;
@@ -100,12 +136,22 @@ pub fn ray_distances(
         }
     }
     let mut out = [None; N_SENSORS];
+    let (sin, cos) = pose.theta.sin_cos();
     for (k, ray) in RAYS.iter().enumerate() {
-        let (o, d) = ray_world(pose, radius, ray);
+        let (o, d) = ray_world_rot(pose, radius, ray, sin, cos);
+        // The ray's own box, to skip walls it cannot reach.
+        let e = [o[0] + range * d[0], o[1] + range * d[1]];
+        let (rx0, rx1) = (o[0].min(e[0]), o[0].max(e[0]));
+        let (ry0, ry1) = (o[1].min(e[1]), o[1].max(e[1]));
+        let inv = [1.0 / d[0], 1.0 / d[1]];
         let mut best: Option<f64> = None;
         let mut consider = |i: usize| {
+            let b = &maze.wall_boxes[i];
+            if b.x0 > rx1 || b.x1 < rx0 || b.y0 > ry1 || b.y1 < ry0 {
+                return;
+            }
             let limit = best.unwrap_or(range);
-            if let Some(t) = ray_segment(o, d, &maze.walls[i], limit) {
+            if let Some(t) = ray_wall(o, d, inv, &maze.walls[i], b, limit) {
                 if best.is_none_or(|b| t < b) {
                     best = Some(t);
                 }
@@ -119,6 +165,24 @@ pub fn ray_distances(
         out[k] = best;
     }
     out
+}
+
+/// Ray cast on one wall, with a fast path for axis-aligned walls (all of
+/// SPEC's): one multiplication by the precomputed inverse direction instead
+/// of the general solve. Same results as [`ray_segment`] up to rounding.
+#[inline]
+fn ray_wall(o: Vec2, d: Vec2, inv: Vec2, w: &Segment, b: &Rect, max: f64) -> Option<f64> {
+    if w.a[1] == w.b[1] && d[1] != 0.0 {
+        let t = (w.a[1] - o[1]) * inv[1];
+        let x = o[0] + t * d[0];
+        return (t >= 0.0 && t <= max && x >= b.x0 && x <= b.x1).then_some(t);
+    }
+    if w.a[0] == w.b[0] && d[0] != 0.0 {
+        let t = (w.a[0] - o[0]) * inv[0];
+        let y = o[1] + t * d[1];
+        return (t >= 0.0 && t <= max && y >= b.y0 && y <= b.y1).then_some(t);
+    }
+    ray_segment(o, d, w, max)
 }
 
 /// The noiseless reading of a ray: `1 - dist/R` on a hit within `R`, else 0.
@@ -147,6 +211,16 @@ pub fn read(
 mod tests {
     use super::*;
     use crate::spec::MazeSpec;
+
+    #[test]
+    fn ray_units_match_their_angles() {
+        for r in RAYS {
+            assert!((r.position_unit[0] - r.position.cos()).abs() < 1e-15);
+            assert!((r.position_unit[1] - r.position.sin()).abs() < 1e-15);
+            assert!((r.direction_unit[0] - r.direction.cos()).abs() < 1e-15);
+            assert!((r.direction_unit[1] - r.direction.sin()).abs() < 1e-15);
+        }
+    }
 
     #[test]
     fn centred_in_the_avenue_by_hand() {
