@@ -2,8 +2,9 @@
 //! solvable with the robot's sensors (issue 2, item 10).
 //!
 //! It drives east along the avenue, estimating its heading and its distance
-//! to the north wall from its two left rays (0 and 1, by a Newton solve of
-//! the ray geometry) and steering back to the centre line, and counts branch
+//! to the north wall with a small extended Kalman filter (motion from its
+//! own commands, measurements from its side and diagonal rays through the
+//! ray geometry) and steering back to the centre line, and counts branch
 //! openings with its right-side ray (ray 5, pointing south): a reading that
 //! drops to about 0 is an opening, a reading back near the centre value is
 //! wall. When the target branch's opening begins, it drives on to the
@@ -179,8 +180,11 @@ impl Oracle {
             let sv = jh * ph + jp * pp + var;
             let (k1, k2) = (ph / sv, pp / sv);
             let r = d - f;
-            // Gate: a reading far from the prediction is another wall.
-            if r * r > 16.0 * sv {
+            // Gate the diagonal rays only: far from the prediction, they
+            // have hit another wall (a branch's side, a corner). The side
+            // rays always see the corridor's walls, and must not be gated,
+            // or one surprise would blind the filter for good.
+            if (k == 1 || k == 4) && r * r > 25.0 * sv {
                 continue;
             }
             self.h += k1 * r;
@@ -205,7 +209,8 @@ impl Oracle {
         // F = [[1, -step cos phi], [0, 1]]; Q from the motor noise.
         let f12 = -step * cp;
         let [[p11, p12], [_, p22]] = self.cov;
-        let q_phi = (self.motor_sd
+        let q_phi = (2.0
+            * self.motor_sd
             * std::f64::consts::SQRT_2
             * 0.5
             * self.turn_per_unit

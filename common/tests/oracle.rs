@@ -1,7 +1,8 @@
 //! The hand-written oracle solves SPEC's task: it reaches the target in at
-//! least 95% of fresh stochastic mazes and of noisy fixed-maze epochs (fixed
-//! seeds, 400 epochs each; measured 0.96-0.97 with 1,000 epochs and three
-//! seeds by the `oracle` example).
+//! least 95% (the bar) of fresh stochastic mazes and of noisy
+//! fixed-maze epochs, fixed seeds, 400 epochs each. Measured by the `oracle`
+//! example: 0.995-0.997 over 1,000 epochs with three seeds, so the tests
+//! also hold it to 0.98, to catch a regression long before the bar.
 
 use common::epoch::{epochs, PreparedEpoch};
 use common::eval::evaluate_controller;
@@ -27,8 +28,8 @@ fn rates(spec: &ExperimentSpec, seed: u64, n: usize) -> (f64, f64, f64) {
 fn oracle_reaches_the_target_in_95_percent_of_stochastic_mazes() {
     let spec = ExperimentSpec::default();
     let (success, stay, time) = rates(&spec, 7, 400);
-    assert!(success >= 0.95, "success {success}");
-    assert!(stay >= 0.95, "stay {stay}");
+    assert!(success >= 0.98, "success {success}");
+    assert!(stay >= 0.98, "stay {stay}");
     // It counts: well within T = 200 steps.
     assert!(time > 30.0 && time < 100.0, "mean time {time}");
 }
@@ -38,5 +39,5 @@ fn oracle_solves_the_fixed_maze() {
     let mut spec = ExperimentSpec::default();
     spec.maze.kind = MazeKind::Fixed;
     let (success, _, _) = rates(&spec, 7, 400);
-    assert!(success >= 0.95, "success {success}");
+    assert!(success >= 0.98, "success {success}");
 }
