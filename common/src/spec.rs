@@ -239,7 +239,7 @@ pub enum FitnessKind {
     /// `F_d = (min_t |x(t) - z*|² + 1) × min_t |x(t) - x*|²`.
     #[serde(rename = "f_d")]
     FD,
-    /// `F_i = min_t |x(t) - x*|²` (the default **[decided]**: the paper's
+    /// `F_i = min_t |x(t) - x*|²` (the default, decided here: the paper's
     /// best configuration, with Vickrey, uses it).
     #[default]
     #[serde(rename = "f_i")]
