@@ -61,7 +61,9 @@ fn backend<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> Dr
     DrawError::Backend(e.to_string())
 }
 
-fn ensure_font() -> Result<(), DrawError> {
+/// Register the embedded font with plotters (once per process); every
+/// picture that draws text needs it.
+pub fn ensure_font() -> Result<(), DrawError> {
     static FONT_OK: OnceLock<bool> = OnceLock::new();
     let ok = *FONT_OK.get_or_init(|| register_font(FAMILY, FontStyle::Normal, FONT).is_ok());
     if ok {
@@ -538,6 +540,13 @@ mod tests {
         }
         // One line per wall at least (plus the path, rays, markers).
         assert!(svg.matches("<polyline").count() >= maze.walls.len());
+        // Walls, the path, the 8 rays at each of the 2 chosen steps, and the
+        // collision cross (two strokes), by colour.
+        let strokes = |c: &str| svg.matches(&format!("stroke=\"#{c}\"")).count();
+        assert!(strokes("1E1E1E") >= maze.walls.len(), "walls");
+        assert!(strokes("0072B2") >= 1, "path in the first palette colour");
+        assert!(strokes("C83C3C") >= 16, "rays: {}", strokes("C83C3C"));
+        assert_eq!(strokes("DC0000"), 2, "one collision cross");
     }
 
     #[test]
