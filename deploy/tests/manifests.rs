@@ -138,18 +138,22 @@ fn every_manifest_parses_and_names_its_kind() {
         let docs = read_yaml_documents(path).expect("parses");
         assert!(!docs.is_empty(), "{} holds no manifest", path.display());
         for d in &docs {
-            let api = d["apiVersion"].as_str();
-            let kind = d["kind"].as_str();
-            let name = d["metadata"]["name"].as_str();
+            let field = |v: &Value| v.as_str().map(str::to_string);
+            let (api, kind, name) = (
+                field(&d["apiVersion"]),
+                field(&d["kind"]),
+                field(&d["metadata"]["name"]),
+            );
             assert!(
                 api.is_some() && kind.is_some() && name.is_some(),
                 "{}: {d:?}",
                 path.display()
             );
-            assert!(seen.insert((kind, name)), "{kind:?} {name:?} defined twice");
+            let what = format!("{kind:?} {name:?}");
+            assert!(seen.insert((kind, name)), "{what} defined twice");
         }
     }
-    let kinds: BTreeSet<_> = seen.iter().filter_map(|(k, _)| *k).collect();
+    let kinds: BTreeSet<_> = seen.iter().filter_map(|(k, _)| k.as_deref()).collect();
     for kind in [
         "Deployment",
         "Service",
@@ -373,9 +377,17 @@ fn images_are_from_scratch_non_root_with_no_syntax_line() {
             .collect();
         assert_eq!(lines.first(), Some(&"FROM scratch"), "{}", path.display());
         assert_eq!(lines.iter().filter(|l| l.starts_with("FROM")).count(), 1);
+        // A parser directive (`# syntax=...`) makes the builder pull a frontend.
+        let directive = text.lines().any(|l| {
+            let l = l.trim_start().to_ascii_lowercase();
+            l.strip_prefix('#')
+                .map(|rest| rest.trim_start().replace(' ', ""))
+                .is_some_and(|rest| rest.starts_with("syntax="))
+        });
         assert!(
-            !text.to_lowercase().contains("# syntax="),
-            "a syntax line makes docker pull"
+            !directive,
+            "{}: a `# syntax=` line makes docker pull",
+            path.display()
         );
         assert!(lines.contains(&"USER 65532:65532"));
         assert!(lines.contains(&format!("ENTRYPOINT [\"/usr/local/bin/{entry}\"]").as_str()));
