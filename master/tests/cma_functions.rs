@@ -196,3 +196,12 @@ fn bipop_rastrigin_n5_within_budget() {
         );
     }
 }
+
+/// Ellipsoid n = 40 (the covariance update runs in two column panels of the
+/// lower triangle): 2 seeds reach 1e-8 within 70,000 evaluations (measured
+/// median of 5 seeds: 48,540).
+#[test]
+fn ellipsoid_n40_within_budget() {
+    let r = runs(ellipsoid, 40, 2, false, 70_000);
+    assert!(r.iter().all(Option::is_some), "{r:?}");
+}

@@ -62,7 +62,7 @@ use crate::optim::{Candidate, CandidateId, OptimError, Optimizer, Scored, StopRe
 #[derive(Debug, Clone, Serialize, Deserialize)]
 enum Covariance {
     Full {
-        /// `C`, symmetric.
+        /// `C`; only its lower triangle is maintained between decompositions.
         c: DMatrix<f64>,
         /// Eigenvectors of `C` at the last decomposition (columns).
         b: DMatrix<f64>,
@@ -299,11 +299,10 @@ impl CmaEs {
             return;
         }
         let n = c.nrows();
-        for i in 0..n {
-            for j in 0..i {
-                let v = 0.5 * (c[(i, j)] + c[(j, i)]);
-                c[(i, j)] = v;
-                c[(j, i)] = v;
+        // The updates maintain the lower triangle only: mirror it.
+        for j in 0..n {
+            for i in j + 1..n {
+                c[(j, i)] = c[(i, j)];
             }
         }
         // As pycma: a failed decomposition (non-positive eigenvalue) adds the
@@ -442,8 +441,24 @@ impl CmaEs {
                         w.y_sel_t[(rank, i)] = y[i];
                     }
                 }
-                c.gemm(1.0, &w.scaled, &w.y_sel_t, decay);
-                c.ger(p.c1, &self.pc, &self.pc, 1.0);
+                // Only the lower triangle is kept up to date (in column
+                // panels, so that most of the upper triangle is skipped); the
+                // decomposition mirrors it before use.
+                let panel = n.div_ceil(4).max(32);
+                let mut j0 = 0;
+                while j0 < n {
+                    let width = panel.min(n - j0);
+                    let rows = n - j0;
+                    let mut block = c.view_mut((j0, j0), (rows, width));
+                    block.gemm(
+                        1.0,
+                        &w.scaled.rows(j0, rows),
+                        &w.y_sel_t.columns(j0, width),
+                        decay,
+                    );
+                    block.ger(p.c1, &self.pc.rows(j0, rows), &self.pc.rows(j0, width), 1.0);
+                    j0 += width;
+                }
                 *updates += 1;
             }
             Covariance::Separable { c, d } => {

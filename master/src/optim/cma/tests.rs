@@ -13,7 +13,7 @@ fn dense(c: &Candidate) -> &[f64] {
     }
 }
 
-fn score(cands: &[Candidate], f: impl Fn(&[f64]) -> f64) -> Vec<Scored> {
+fn score(cands: &[Candidate], mut f: impl FnMut(&[f64]) -> f64) -> Vec<Scored> {
     let raw: Vec<_> = cands.iter().map(|c| (c.id, f(dense(c)))).collect();
     positional(&raw).unwrap()
 }
@@ -377,6 +377,30 @@ fn stops_by_name() {
     }
     assert_eq!(es.stop(), Some(StopReason::ConditionCov));
     assert!(es.condition_number() > 1e4);
+}
+
+/// Pure noise: neither the best nor the median improves, so pycma's
+/// `tolstagnation` rule fires once its sparse history is long enough
+/// (more than 100 entries, one per fifth generation).
+#[test]
+fn stagnation_fires_on_noise() {
+    use rand::Rng;
+    let mut es = CmaOptions::new(vec![0.0; 4], 0.5)
+        .seed(6)
+        .tol_fun(0.0)
+        .tol_x(0.0)
+        .tol_fac_up_x(0.0)
+        .tol_condition_cov(0.0)
+        .tol_stagnation(20)
+        .build()
+        .unwrap();
+    let mut noise = ChaCha8Rng::seed_from_u64(77);
+    while es.stop().is_none() && es.generation() < 5_000 {
+        let c = es.ask().unwrap();
+        es.tell(&score(&c, |_| noise.random::<f64>())).unwrap();
+    }
+    assert_eq!(es.stop(), Some(StopReason::Stagnation));
+    assert!(es.generation() > 500, "fired at {}", es.generation());
 }
 
 #[test]
