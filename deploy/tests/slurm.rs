@@ -173,3 +173,89 @@ fn the_script_runs_a_worker_and_the_master_under_stand_in_slurm() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Whether a Slurm cluster answers here with an idle node (as the one
+/// `deploy/slurm/ci-setup.sh` starts).
+fn slurm_idle_node() -> Option<String> {
+    let out = Command::new("sinfo")
+        .args(["-h", "-N", "-o", "%N %T"])
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        return None;
+    }
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .find_map(|l| l.strip_suffix(" idle").map(str::to_string))
+}
+
+#[test]
+fn the_script_runs_for_real_under_sbatch() {
+    let Some(node) = slurm_idle_node() else {
+        println!("SKIPPED real sbatch run: no Slurm node answers idle (`sinfo`); deploy/slurm/ci-setup.sh starts one");
+        eprintln!("SKIPPED real sbatch run: no Slurm node answers idle (`sinfo`)");
+        return;
+    };
+    let bin = binaries_dir().expect("master and worker build");
+    let dir = std::env::temp_dir().join(format!("tolman-sbatch-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("scratch folder");
+    let token = dir.join("token");
+    std::fs::write(&token, "sbatch-test-token\n").expect("token");
+    let config = dir.join("slurm-test.toml");
+    std::fs::write(&config, CONFIG).expect("config");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port();
+    let log = dir.join("job.out");
+    let name = format!("tolman-test-{}", std::process::id());
+    let submitted = Command::new("timeout")
+        .arg("300")
+        .arg("sbatch")
+        .arg("--wait")
+        .arg("--nodes=1")
+        .arg(format!("--job-name={name}"))
+        .arg(format!("--output={}", log.display()))
+        .arg(format!("--chdir={}", dir.display()))
+        .arg(script_path())
+        .arg("--config")
+        .arg(&config)
+        .env("TOLMAN_BIN", &bin)
+        .env("TOLMAN_TOKEN_FILE", &token)
+        .env("TOLMAN_PORT", port.to_string())
+        .env("TOLMAN_OUT", dir.join("cluster"))
+        .env("TOLMAN_WAIT", "60")
+        .output()
+        .expect("sbatch runs");
+    let job_log = std::fs::read_to_string(&log).unwrap_or_default();
+    if !submitted.status.success() {
+        let _ = Command::new("scancel")
+            .arg(format!("--name={name}"))
+            .status();
+        panic!(
+            "sbatch --wait failed ({}): {}\njob output:\n{job_log}",
+            submitted.status,
+            String::from_utf8_lossy(&submitted.stderr)
+        );
+    }
+    assert!(
+        job_log.contains(&format!("workers {node}:{port}")),
+        "the master got the allocation's host list: {job_log}"
+    );
+    run(Command::new(bin.join("master"))
+        .args(["run", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(dir.join("host")))
+    .expect("the in-process run");
+    for file in ["generations.csv", "monitor.csv", "champion.json"] {
+        let a = std::fs::read(dir.join("cluster/slurm-test/run-0").join(file))
+            .unwrap_or_else(|e| panic!("sbatch {file}: {e}\njob output:\n{job_log}"));
+        let b = std::fs::read(dir.join("host/slurm-test/run-0").join(file))
+            .unwrap_or_else(|e| panic!("host {file}: {e}"));
+        assert!(!a.is_empty() && a == b, "{file}: sbatch run != in-process");
+    }
+    eprintln!("sbatch on {node}: results identical to the in-process run");
+    let _ = std::fs::remove_dir_all(&dir);
+}
