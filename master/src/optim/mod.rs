@@ -18,7 +18,6 @@ use serde::{Deserialize, Serialize};
 pub mod cma;
 pub mod vickrey;
 
-
 pub mod neat;
 
 /// Identifies a candidate within a run: unique across generations.

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use common::{NeatLink, NeatNetworkDesc, NeatNode, NeatNodeKind};
 
-use super::params::NeatParams;
+use super::params::{DisabledGeneRule, NeatParams, WeightMutation};
 
 /// A node gene.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -46,8 +46,9 @@ pub struct NeatGenome {
 pub struct InnovationRegistry {
     next_innovation: u32,
     next_node: u32,
-    /// `(from, to)` -> innovation, this generation.
-    links: BTreeMap<(u32, u32), u32>,
+    /// `(from << 32) | to` -> innovation, this generation (an integer key,
+    /// so that the registry is a JSON object).
+    links: BTreeMap<u64, u32>,
     /// split innovation -> (new node, innovation of in-link, of out-link).
     splits: BTreeMap<u32, (u32, u32, u32)>,
 }
@@ -72,7 +73,8 @@ impl InnovationRegistry {
     /// The innovation of a new link `from -> to`.
     pub fn link(&mut self, from: u32, to: u32) -> u32 {
         let next = &mut self.next_innovation;
-        *self.links.entry((from, to)).or_insert_with(|| {
+        let key = (u64::from(from) << 32) | u64::from(to);
+        *self.links.entry(key).or_insert_with(|| {
             let i = *next;
             *next += 1;
             i
@@ -309,7 +311,9 @@ pub fn distance(a: &NeatGenome, b: &NeatGenome, p: &NeatParams) -> f64 {
 /// Crossover aligned by innovation: matching genes from either parent at
 /// random (or, with `average`, the mean weight), disjoint and excess genes
 /// from `fitter` only. A gene disabled in either parent is disabled in the
-/// child with probability `disabled_gene_prob` (else enabled). A gene whose
+/// child with probability `disabled_gene_prob`, else enabled
+/// ([`DisabledGeneRule::Paper`]; see [`DisabledGeneRule::Neat12`] for the
+/// C++ variant). A gene whose
 /// `(from, to)` the child already has (the same link invented in two
 /// generations) is skipped. The child has every input, bias and output node
 /// and the endpoints of its links.
@@ -329,15 +333,24 @@ pub fn crossover<R: Rng>(
         }
         let mut child = *g;
         if let Some(h) = other.conns.get(j).filter(|h| h.innovation == g.innovation) {
+            let mut chosen_enabled = g.enabled;
             if average {
                 child.weight = 0.5 * (g.weight + h.weight);
             } else if rng.random_bool(0.5) {
                 child.weight = h.weight;
+                chosen_enabled = h.enabled;
             }
             if !g.enabled || !h.enabled {
-                child.enabled = !rng.random_bool(p.disabled_gene_prob);
+                let disable = rng.random_bool(p.disabled_gene_prob);
+                child.enabled = match p.disabled_gene_rule {
+                    DisabledGeneRule::Paper => !disable,
+                    // Averaging starts from an enabled gene; copying keeps
+                    // the copied gene's flag unless disabled here.
+                    DisabledGeneRule::Neat12 if average => !disable,
+                    DisabledGeneRule::Neat12 => chosen_enabled && !disable,
+                };
             }
-        } else if !g.enabled {
+        } else if !g.enabled && p.disabled_gene_rule == DisabledGeneRule::Paper {
             child.enabled = !rng.random_bool(p.disabled_gene_prob);
         }
         if pairs.insert((child.from, child.to)) {
@@ -397,11 +410,28 @@ pub fn mutate<R: Rng>(
 /// Each weight: with `weight_perturb_prob` add a uniform `±weight_perturb_power`
 /// perturbation, otherwise draw a new value uniform in
 /// `±weight_replace_power`; then clamp to `weight_cap` if set.
+///
+/// With [`WeightMutation::Neat12`] the per-weight choice is NEAT 1.2's
+/// instead: half of the mutated genomes are shaken "severely" (each weight
+/// perturbed with probability 0.7, replaced with 0.2, kept with 0.1); in the
+/// others, the last 20% of the genes of a genome of at least 10 genes are
+/// perturbed with 0.5, replaced with 0.2 (kept with 0.3), and the rest are
+/// perturbed.
 pub fn mutate_weights<R: Rng>(g: &mut NeatGenome, p: &NeatParams, rng: &mut R) {
-    for c in &mut g.conns {
-        if rng.random_bool(p.weight_perturb_prob) {
+    let severe = p.weight_mutation == WeightMutation::Neat12 && rng.random_bool(0.5);
+    let total = g.conns.len();
+    for (k, c) in g.conns.iter_mut().enumerate() {
+        // (perturb, replace) probabilities for this weight.
+        let (perturb, replace) = match p.weight_mutation {
+            WeightMutation::Paper => (p.weight_perturb_prob, 1.0 - p.weight_perturb_prob),
+            WeightMutation::Neat12 if severe => (0.7, 0.2),
+            WeightMutation::Neat12 if total >= 10 && k as f64 > 0.8 * total as f64 => (0.5, 0.2),
+            WeightMutation::Neat12 => (1.0, 0.0),
+        };
+        let u: f64 = rng.random();
+        if u < perturb {
             c.weight += uniform(rng, p.weight_perturb_power);
-        } else {
+        } else if u < perturb + replace {
             c.weight = uniform(rng, p.weight_replace_power);
         }
         if let Some(cap) = p.weight_cap {

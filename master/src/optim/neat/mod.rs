@@ -51,7 +51,9 @@ pub use genome::{
     add_link, add_node, crossover, distance, mutate, mutate_weights, ConnGene, InnovationRegistry,
     NeatGenome, NodeGene,
 };
-pub use params::{DynamicThreshold, NeatParams, Representative, PRESETS};
+pub use params::{
+    DisabledGeneRule, DynamicThreshold, NeatParams, Representative, WeightMutation, PRESETS,
+};
 
 use std::cmp::Ordering;
 

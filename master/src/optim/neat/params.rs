@@ -34,6 +34,33 @@ pub enum Representative {
     Champion,
 }
 
+/// How the weights of a genome are mutated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WeightMutation {
+    /// The paper: each weight perturbed with `weight_perturb_prob`, else
+    /// replaced.
+    Paper,
+    /// NEAT 1.2 C++'s `mutate_link_weights` (see
+    /// [`mutate_weights`](super::mutate_weights)); ignores
+    /// `weight_perturb_prob`.
+    Neat12,
+}
+
+/// How crossover treats genes disabled in a parent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DisabledGeneRule {
+    /// The paper: a gene disabled in either parent (matching, disjoint or
+    /// excess) is disabled with `disabled_gene_prob`, else enabled.
+    Paper,
+    /// NEAT 1.2 C++: disjoint and excess genes keep their flag; a matching
+    /// gene copied from one parent keeps that parent's flag and is also
+    /// disabled with `disabled_gene_prob` if the other parent's is disabled;
+    /// an averaged matching gene follows the paper's rule.
+    Neat12,
+}
+
 /// Moves the compatibility threshold toward a target species count after
 /// each speciation (Stanley and Miikkulainen 2004).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -103,9 +130,13 @@ pub struct NeatParams {
     /// Probability that an inherited gene is disabled when it is disabled in
     /// either parent.
     pub disabled_gene_prob: f64,
+    /// Which genes the `disabled_gene_prob` rule applies to.
+    pub disabled_gene_rule: DisabledGeneRule,
 
     /// Probability that a mutated genome has its weights mutated.
     pub weight_mutate_prob: f64,
+    /// Per-weight scheme.
+    pub weight_mutation: WeightMutation,
     /// Per weight: probability of a uniform perturbation (else a new value).
     pub weight_perturb_prob: f64,
     /// Perturbations are uniform in `[-p, p]`.
