@@ -5,5 +5,10 @@
 //! Vickrey fitness-thresholding transform, and (as they land) the generation
 //! loop, the farm of workers and the command-line interface.
 
+pub mod cli;
+pub mod config;
 pub mod eval;
 pub mod optim;
+pub mod progress;
+pub mod report;
+pub mod run;

@@ -1,0 +1,344 @@
+//! The `master` command line: arguments are parsed (clap), then resolved into
+//! run configurations and an evaluator; `anyhow` only at this top.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
+use serde::{Deserialize, Serialize};
+
+use crate::config::{RunConfig, DEFAULT_PRESET, PRESETS, TABLE1};
+use crate::eval::Evaluator;
+use crate::progress::Progress;
+use crate::run;
+
+const EXAMPLES: &str = "\
+Examples:
+  master run                                  # ESN + F_i + Vickrey, one run, in-process
+  master run --preset neat-fi --budget 20000  # another preset, a smaller budget
+  master run --config my.toml --runs 11 --out results
+  master run --workers node1:50051,node2:50051 --token-file token
+  master table1 --runs 11 --budget 200000     # the paper's Table I, then the report
+  master resume results                        # continue an interrupted run or table1
+  master report results                        # tables and figures from the result files
+  master replay results/esn-fi-vickrey/run-0/champion.json --mazes 4 --out replay.png
+  master presets                               # the presets, one line each";
+
+/// Memory-enhanced evolutionary robotics on the stochastic Tolman maze:
+/// evolve ESN, NEAT or MLP controllers, in-process or over a cluster.
+#[derive(Debug, Parser)]
+#[command(name = "master", version, after_help = EXAMPLES)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run one configuration (a preset or a file) R times.
+    #[command(after_help = EXAMPLES)]
+    Run(RunArgs),
+    /// Run the paper's five Table I configurations, then write the report.
+    Table1(Table1Args),
+    /// Regenerate tables and figures from the result files in DIR.
+    Report {
+        /// The folder given to `--out`.
+        dir: PathBuf,
+    },
+    /// Continue an interrupted `run` or `table1` from its checkpoints.
+    Resume {
+        /// The folder given to `--out`.
+        dir: PathBuf,
+        #[command(flatten)]
+        cluster: ClusterArgs,
+    },
+    /// Draw a saved controller's trajectories in fresh mazes.
+    Replay {
+        /// A `champion.json` from a run folder.
+        champion: PathBuf,
+        /// How many stochastic mazes.
+        #[arg(long, default_value_t = 3)]
+        mazes: u32,
+        /// Use the fixed maze (east end closed) instead.
+        #[arg(long)]
+        fixed: bool,
+        /// Seed of the replay mazes.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+        /// The picture to write (PNG; an .svg name writes SVG).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// List the presets.
+    Presets,
+}
+
+/// Where evaluations run: in-process (default) or on workers.
+#[derive(Debug, Clone, Args, Serialize, Deserialize, Default)]
+pub struct ClusterArgs {
+    /// Workers as host:port, comma separated; a name that resolves to several
+    /// addresses counts as several workers. None: evaluate in-process.
+    #[arg(long, value_delimiter = ',')]
+    pub workers: Vec<String>,
+    /// Give up when no worker has served for this long (seconds).
+    #[arg(long, default_value_t = 60)]
+    pub worker_wait: u64,
+    /// A file holding the shared worker token.
+    #[arg(long)]
+    pub token_file: Option<PathBuf>,
+    /// CA certificate to verify workers' TLS certificates (enables TLS).
+    #[arg(long)]
+    pub tls_ca: Option<PathBuf>,
+    /// Client certificate for mutual TLS.
+    #[arg(long, requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// Client key for mutual TLS.
+    #[arg(long, requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+    /// Threads of the in-process pool (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// A preset name (see `master presets`); default esn-fi-vickrey.
+    #[arg(long, conflicts_with = "config")]
+    pub preset: Option<String>,
+    /// An experiment file (TOML; a preset file is a template).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Independent runs (overrides the file's run.runs).
+    #[arg(long)]
+    pub runs: Option<u32>,
+    /// Base seed (overrides run.seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Evaluations per run (overrides run.budget).
+    #[arg(long)]
+    pub budget: Option<u64>,
+    /// Results folder.
+    #[arg(long, default_value = "results")]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub cluster: ClusterArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct Table1Args {
+    /// Runs per configuration (the paper: 11).
+    #[arg(long, default_value_t = 11)]
+    pub runs: u32,
+    /// Evaluations per run (the paper: 200,000).
+    #[arg(long, default_value_t = 200_000)]
+    pub budget: u64,
+    /// Base seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Results folder.
+    #[arg(long, default_value = "results")]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub cluster: ClusterArgs,
+}
+
+/// What `DIR/session.json` records, so that `resume` and `report` know what
+/// was asked.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Session {
+    pub command: String,
+    pub configs: Vec<RunConfig>,
+}
+
+/// Entry point of the `master` binary.
+pub fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    crate::progress::init_tracing();
+    match dispatch(cli) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::from(1)
+        }
+    }
+}
+
+fn dispatch(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Presets => {
+            for (name, _) in PRESETS {
+                let cfg = RunConfig::preset(name)?;
+                println!("{name:<20} {}", cfg.description);
+            }
+            Ok(())
+        }
+        Command::Run(args) => {
+            let mut cfg = match (&args.preset, &args.config) {
+                (_, Some(path)) => RunConfig::from_file(path)?,
+                (Some(name), None) => RunConfig::preset(name)?,
+                (None, None) => RunConfig::preset(DEFAULT_PRESET)?,
+            };
+            if let Some(r) = args.runs {
+                cfg.run.runs = r;
+            }
+            if let Some(s) = args.seed {
+                cfg.run.seed = s;
+            }
+            if let Some(b) = args.budget {
+                cfg.run.budget = b;
+            }
+            cfg.validate("the command line")?;
+            let session = Session {
+                command: "run".into(),
+                configs: vec![cfg],
+            };
+            start_session(&args.out, &session)?;
+            execute(&args.out, &session, &args.cluster)
+        }
+        Command::Table1(args) => {
+            let mut configs = Vec::new();
+            for name in TABLE1 {
+                let mut cfg = RunConfig::preset(name)?;
+                cfg.run.runs = args.runs;
+                cfg.run.budget = args.budget;
+                cfg.run.seed = args.seed;
+                cfg.validate("the command line")?;
+                configs.push(cfg);
+            }
+            let session = Session {
+                command: "table1".into(),
+                configs,
+            };
+            start_session(&args.out, &session)?;
+            execute(&args.out, &session, &args.cluster)
+        }
+        Command::Resume { dir, cluster } => {
+            let path = dir.join("session.json");
+            let text = std::fs::read(&path).with_context(|| {
+                format!(
+                    "cannot read {}: is {} a folder given to `master run --out`?",
+                    path.display(),
+                    dir.display()
+                )
+            })?;
+            let session: Session = serde_json::from_slice(&text)
+                .with_context(|| format!("{} is not a session file", path.display()))?;
+            execute(&dir, &session, &cluster)
+        }
+        Command::Report { dir } => {
+            let written = crate::report::write_report(&dir)?;
+            for p in written {
+                println!("wrote {}", p.display());
+            }
+            Ok(())
+        }
+        Command::Replay {
+            champion,
+            mazes,
+            fixed,
+            seed,
+            out,
+        } => {
+            crate::report::replay(&champion, mazes, fixed, seed, &out)?;
+            println!("wrote {}", out.display());
+            Ok(())
+        }
+    }
+}
+
+fn start_session(out: &Path, session: &Session) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let path = out.join("session.json");
+    if path.exists() {
+        let text = std::fs::read(&path)?;
+        if let Ok(old) = serde_json::from_slice::<Session>(&text) {
+            let same = old.command == session.command && old.configs == session.configs;
+            if !same {
+                bail!(
+                    "{} already holds results of another experiment; use `master resume {}` to continue it, or a new --out",
+                    out.display(),
+                    out.display()
+                );
+            }
+        }
+    }
+    run::files::write_atomic(&path, &serde_json::to_vec_pretty(session)?)?;
+    Ok(())
+}
+
+/// Build the evaluator the arguments ask for.
+pub fn evaluator(cluster: &ClusterArgs) -> Result<Box<dyn Evaluator>> {
+    if cluster.workers.is_empty() {
+        return Ok(Box::new(crate::eval::LocalPool::new(cluster.threads)?));
+    }
+    let token = match &cluster.token_file {
+        Some(p) => Some(
+            std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read token file {}", p.display()))?
+                .trim()
+                .to_string(),
+        ),
+        None => None,
+    };
+    let config = crate::eval::FarmConfig {
+        workers: cluster.workers.clone(),
+        worker_wait: Duration::from_secs(cluster.worker_wait),
+        token,
+        tls_ca: cluster.tls_ca.clone(),
+        tls_cert: cluster.tls_cert.clone(),
+        tls_key: cluster.tls_key.clone(),
+        ..Default::default()
+    };
+    Ok(Box::new(crate::eval::Farm::connect(config)?))
+}
+
+fn execute(out: &Path, session: &Session, cluster: &ClusterArgs) -> Result<()> {
+    let mut evaluator = evaluator(cluster)?;
+    let total: u64 = session.configs.iter().map(|c| u64::from(c.run.runs)).sum();
+    let mut done = 0u64;
+    for cfg in &session.configs {
+        for k in 0..cfg.run.runs {
+            done += 1;
+            let dir = run::run_dir(out, cfg, k);
+            if dir.join("champion.json").exists() && is_finished(&dir) {
+                tracing::info!(config = %cfg.name, run = k, "already finished, skipped");
+                continue;
+            }
+            let mut progress = Progress::new(
+                &format!("{} run {k} ({done}/{total})", cfg.name),
+                cfg.run.budget,
+            );
+            let champion = run::run_one(cfg, k, &dir, evaluator.as_mut(), &mut progress)
+                .with_context(|| {
+                    format!(
+                        "{} run {k} (its checkpoint is in {})",
+                        cfg.name,
+                        dir.display()
+                    )
+                })?;
+            progress.finish(&champion.final_test);
+        }
+    }
+    let stats = evaluator.stats();
+    if !cluster.workers.is_empty() {
+        println!("workers ({}):", evaluator.describe());
+        for w in &stats {
+            println!("  {w}");
+        }
+    }
+    let written = crate::report::write_report(out)?;
+    println!("results in {}", out.display());
+    for p in written {
+        println!("  {}", p.display());
+    }
+    Ok(())
+}
+
+fn is_finished(dir: &Path) -> bool {
+    std::fs::read(dir.join("checkpoint.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .and_then(|v| v.get("finished").and_then(|f| f.as_bool()))
+        .unwrap_or(false)
+}
