@@ -6,11 +6,12 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::controller::{build, Controller, ControllerError};
+use crate::controller::{Controller, ControllerError};
 use crate::epoch::{run_epoch, EpochDesc, EpochError, EpochOutcome, PreparedEpoch};
 use crate::experiment::Experiment;
 use crate::fitness::mean_fitness;
 use crate::genome::Genome;
+use crate::lockstep::{build_lanes, evaluate_lockstep, Isa, LaneContext};
 use crate::spec::ExperimentSpec;
 
 /// One genome's evaluation.
@@ -69,24 +70,33 @@ pub fn evaluate_prepared(
     for (i, e) in prepared.iter().enumerate() {
         e.check_steps(spec, i)?;
     }
+    if genomes.is_empty() {
+        return Ok(Vec::new());
+    }
+    // The fast path (bitwise the same outcomes as `evaluate_controller`, see
+    // `crate::lockstep`). A context error is reported on genome 0, as
+    // `build` would.
+    let lane_ctx = LaneContext::new(&spec.controller, exp.context())
+        .map_err(|source| EvalError::Genome { index: 0, source })?;
+    let isa = Isa::detect();
     let mut controllers = genomes
         .iter()
         .enumerate()
         .map(|(index, g)| {
-            build(&spec.controller, exp.context(), g)
+            build_lanes(&spec.controller, exp.context(), &lane_ctx, g, isa)
                 .map_err(|source| EvalError::Genome { index, source })
         })
         .collect::<Result<Vec<_>, _>>()?;
     Ok(controllers
         .iter_mut()
-        .map(|c| evaluate_controller(spec, prepared, c.as_mut()))
+        .map(|c| evaluate_lockstep(spec, prepared, c.as_mut()))
         .collect())
 }
 
 /// One controller through all `prepared` epochs, in order (reset before
-/// each). This is the per-genome unit that a lockstep fast path (the `K`
-/// epochs of one genome in SIMD lanes) may replace behind
-/// [`evaluate_batch`].
+/// each): the reference path. [`evaluate_batch`] runs the lockstep fast path
+/// instead ([`crate::lockstep::evaluate_lockstep`], bitwise the same
+/// results).
 pub fn evaluate_controller(
     spec: &ExperimentSpec,
     prepared: &[PreparedEpoch],

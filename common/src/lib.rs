@@ -38,6 +38,7 @@ pub mod experiment;
 pub mod fitness;
 pub mod genome;
 pub mod geom;
+pub mod lockstep;
 pub mod maze;
 pub mod neat_net;
 pub mod noise;

@@ -1,0 +1,756 @@
+//! The fast path: the `K` epochs of one genome in lockstep, as [`LANES`]
+//! SIMD lanes.
+//!
+//! [`run_lanes`] plays up to [`LANES`] epochs side by side with one
+//! [`LaneController`]: each step it reads every live lane's sensors, runs the
+//! controller once over all lanes, and moves every live lane. The controller
+//! state is laid out `[unit][lane]` (`[f32; LANES]` per unit), so each weight
+//! is broadcast over the lanes and the inner loops are plain element-wise
+//! loops over 16 `f32`: one AVX-512 register, two AVX2 or four SSE
+//! registers.
+//!
+//! **Bitwise equal to the reference.** Per lane, every controller does
+//! exactly the operations of its scalar version ([`crate::controller`]'s
+//! documented order: each `*` and `+` rounded separately, no FMA, no
+//! reassociation; the same [`tanh`]), and sensors, kinematics and the
+//! epoch's bookkeeping are the scalar functions of [`crate::epoch::run_epoch`]
+//! called per lane. So [`evaluate_lockstep`] gives the same
+//! [`EpochOutcome`]s, bit for bit, as [`crate::eval::evaluate_controller`]
+//! (tested over many genomes and epochs for every controller kind). The
+//! kernels are compiled three times (baseline x86-64, AVX2, AVX-512F, never
+//! with FMA) and picked at run time; the results do not depend on which.
+//!
+//! A lane whose robot is frozen keeps being computed by the vector kernels
+//! (its outputs are ignored) until every lane is frozen; the remaining steps
+//! then only repeat the bookkeeping at the frozen positions, as the
+//! reference does. Epoch counts that are not a multiple of [`LANES`] run the
+//! last group with idle lanes.
+
+use crate::controller::esn::{EsnSpec, Reservoir};
+use crate::controller::mlp::MlpSpec;
+use crate::controller::neat::NeatController;
+use crate::controller::tanh::tanh;
+use crate::controller::{
+    build, dense_f32, Controller, ControllerContext, ControllerError, ControllerSpec, N_SENSORS,
+    N_WHEELS,
+};
+use crate::epoch::{EpochOutcome, PreparedEpoch};
+use crate::eval::GenomeEval;
+use crate::fitness::mean_fitness;
+use crate::genome::Genome;
+use crate::robot::{command, start_pose, step, Pose, StepOutcome};
+use crate::sensors::read;
+use crate::spec::ExperimentSpec;
+
+/// Epochs run side by side (the paper's `K = 16`).
+pub const LANES: usize = 16;
+
+/// One `f32` per lane.
+pub type Lanes = [f32; LANES];
+
+/// A controller stepping [`LANES`] independent copies of itself (one per
+/// epoch) at once.
+pub trait LaneController {
+    /// Every lane back to its start-of-epoch state.
+    fn reset(&mut self);
+    /// One step of every lane: `sensors[k][l]` is reading `k` of lane `l`,
+    /// `wheels[o][l]` its wheel command `o`. `live[l]` is false for lanes
+    /// whose output will be ignored (a kernel may compute them anyway).
+    fn step(
+        &mut self,
+        sensors: &[Lanes; N_SENSORS],
+        live: &[bool; LANES],
+        wheels: &mut [Lanes; N_WHEELS],
+    );
+}
+
+/// Which instruction set the kernels use (results are the same for all).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Isa {
+    /// Baseline x86-64 (SSE2) or another architecture's default.
+    Baseline,
+    /// x86-64 AVX2 (without FMA).
+    Avx2,
+    /// x86-64 AVX-512F (without FMA).
+    Avx512,
+}
+
+impl Isa {
+    /// The best available on this CPU.
+    pub fn detect() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Isa::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return Isa::Avx2;
+            }
+        }
+        Isa::Baseline
+    }
+}
+
+/// Run `body` compiled for `isa` (the body must be `#[inline(always)]` code
+/// so that it is compiled inside the target-feature function).
+macro_rules! dispatch {
+    ($isa:expr, $body:expr) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx512f")]
+            unsafe fn avx512<F: FnOnce()>(f: F) {
+                f()
+            }
+            #[target_feature(enable = "avx2")]
+            unsafe fn avx2<F: FnOnce()>(f: F) {
+                f()
+            }
+            match $isa {
+                // SAFETY: `Isa::detect` returned these only when the CPU has
+                // the feature.
+                Isa::Avx512 => unsafe { avx512($body) },
+                Isa::Avx2 => unsafe { avx2($body) },
+                Isa::Baseline => ($body)(),
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = $isa;
+            ($body)()
+        }
+    }};
+}
+
+/// `acc[l] += w * x[l]` for every lane (separately rounded, no FMA).
+#[inline(always)]
+fn axpy(acc: &mut Lanes, w: f32, x: &Lanes) {
+    for l in 0..LANES {
+        acc[l] += w * x[l];
+    }
+}
+
+/// `tanh` of every lane.
+#[inline(always)]
+fn tanh_lanes(a: &Lanes) -> Lanes {
+    let mut out = [0.0f32; LANES];
+    for l in 0..LANES {
+        out[l] = tanh(a[l]);
+    }
+    out
+}
+
+/// The run-wide, genome-independent part of a lane ESN: `W` in CSR (each
+/// row's non-zeros in ascending column order, `f32` rounding of the
+/// canonical values), `W_in` row-major. Built once per batch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EsnTables {
+    n: usize,
+    direct_links: bool,
+    row_ptr: Vec<u32>,
+    cols: Vec<u32>,
+    vals: Vec<f32>,
+    w_in: Vec<[f32; N_SENSORS]>,
+}
+
+impl EsnTables {
+    /// Validate `reservoir` against `spec` and lay it out.
+    pub fn new(spec: &EsnSpec, reservoir: &Reservoir) -> Result<Self, ControllerError> {
+        spec.validate()?;
+        reservoir.validate(spec)?;
+        let n = spec.n;
+        let mut row_ptr = vec![0u32; n + 1];
+        for &(i, _, _) in &reservoir.w {
+            row_ptr[i as usize + 1] += 1;
+        }
+        for i in 0..n {
+            row_ptr[i + 1] += row_ptr[i];
+        }
+        // Entries are validated strictly sorted by (row, column).
+        let cols = reservoir.w.iter().map(|e| e.1).collect();
+        let vals = reservoir.w.iter().map(|e| e.2 as f32).collect();
+        let w_in = (0..n)
+            .map(|i| std::array::from_fn(|k| reservoir.w_in[i * N_SENSORS + k] as f32))
+            .collect();
+        Ok(Self {
+            n,
+            direct_links: spec.direct_links,
+            row_ptr,
+            cols,
+            vals,
+            w_in,
+        })
+    }
+}
+
+/// An ESN over [`LANES`] epochs: same arithmetic per lane as
+/// [`crate::controller::esn::Esn`].
+#[derive(Debug, Clone)]
+pub struct EsnLanes<'a> {
+    t: &'a EsnTables,
+    w_out: Vec<f32>,
+    direct: Option<([f32; N_WHEELS * N_SENSORS], [f32; N_WHEELS])>,
+    x: Vec<Lanes>,
+    next: Vec<Lanes>,
+    isa: Isa,
+}
+
+impl<'a> EsnLanes<'a> {
+    /// Build from the tables and a readout genome (layout of
+    /// [`crate::controller::esn`]), checking its length and values.
+    pub fn new(t: &'a EsnTables, genome: &[f64], isa: Isa) -> Result<Self, ControllerError> {
+        let n = t.n;
+        let expected = N_WHEELS * n
+            + if t.direct_links {
+                crate::controller::esn::DIRECT_LINK_GENES
+            } else {
+                0
+            };
+        if genome.len() != expected {
+            return Err(ControllerError::WrongLength {
+                controller: "esn",
+                got: genome.len(),
+                expected,
+            });
+        }
+        let g = dense_f32(genome)?;
+        let direct = t.direct_links.then(|| {
+            let d = &g[N_WHEELS * n..];
+            let mut wd = [0.0f32; N_WHEELS * N_SENSORS];
+            wd.copy_from_slice(&d[..N_WHEELS * N_SENSORS]);
+            (wd, [d[N_WHEELS * N_SENSORS], d[N_WHEELS * N_SENSORS + 1]])
+        });
+        Ok(Self {
+            t,
+            w_out: g[..N_WHEELS * n].to_vec(),
+            direct,
+            x: vec![[0.0; LANES]; n],
+            next: vec![[0.0; LANES]; n],
+            isa,
+        })
+    }
+
+    #[inline(always)]
+    fn step_body(&mut self, sensors: &[Lanes; N_SENSORS], wheels: &mut [Lanes; N_WHEELS]) {
+        let t = self.t;
+        let n = t.n;
+        for (i, out) in self.next.iter_mut().enumerate() {
+            let mut acc = [0.0f32; LANES];
+            for (w, s) in t.w_in[i].iter().zip(sensors) {
+                axpy(&mut acc, *w, s);
+            }
+            let (lo, hi) = (t.row_ptr[i] as usize, t.row_ptr[i + 1] as usize);
+            for (&j, &v) in t.cols[lo..hi].iter().zip(&t.vals[lo..hi]) {
+                axpy(&mut acc, v, &self.x[j as usize]);
+            }
+            *out = tanh_lanes(&acc);
+        }
+        std::mem::swap(&mut self.x, &mut self.next);
+        for (o, (wheel, w_out)) in wheels
+            .iter_mut()
+            .zip(self.w_out.chunks_exact(n))
+            .enumerate()
+        {
+            let mut p = [[0.0f32; LANES]; 8];
+            for (j, (w, x)) in w_out.iter().zip(&self.x).enumerate() {
+                axpy(&mut p[j % 8], *w, x);
+            }
+            let mut acc = [0.0f32; LANES];
+            for l in 0..LANES {
+                acc[l] = ((p[0][l] + p[1][l]) + (p[2][l] + p[3][l]))
+                    + ((p[4][l] + p[5][l]) + (p[6][l] + p[7][l]));
+            }
+            if let Some((wd, b)) = &self.direct {
+                for (w, s) in wd[o * N_SENSORS..(o + 1) * N_SENSORS].iter().zip(sensors) {
+                    axpy(&mut acc, *w, s);
+                }
+                for a in acc.iter_mut() {
+                    *a += b[o];
+                }
+            }
+            *wheel = tanh_lanes(&acc);
+        }
+    }
+}
+
+impl LaneController for EsnLanes<'_> {
+    fn reset(&mut self) {
+        self.x.iter_mut().for_each(|v| *v = [0.0; LANES]);
+    }
+
+    fn step(
+        &mut self,
+        sensors: &[Lanes; N_SENSORS],
+        _live: &[bool; LANES],
+        wheels: &mut [Lanes; N_WHEELS],
+    ) {
+        let isa = self.isa;
+        dispatch!(isa, || self.step_body(sensors, wheels));
+    }
+}
+
+/// The MLP over [`LANES`] epochs: same arithmetic per lane as
+/// [`crate::controller::mlp::Mlp`].
+#[derive(Debug, Clone)]
+pub struct MlpLanes {
+    hidden: usize,
+    w1: Vec<[f32; N_SENSORS]>,
+    b1: Vec<f32>,
+    w2: Vec<f32>,
+    b2: [f32; N_WHEELS],
+    y: Vec<Lanes>,
+    isa: Isa,
+}
+
+impl MlpLanes {
+    /// Build from a genome (layout of [`crate::controller::mlp`]).
+    pub fn new(spec: &MlpSpec, genome: &[f64], isa: Isa) -> Result<Self, ControllerError> {
+        spec.validate()?;
+        let expected = spec.genome_len();
+        if genome.len() != expected {
+            return Err(ControllerError::WrongLength {
+                controller: "mlp",
+                got: genome.len(),
+                expected,
+            });
+        }
+        let g = dense_f32(genome)?;
+        let h = spec.hidden;
+        let (w1, rest) = g.split_at(N_SENSORS * h);
+        let (b1, rest) = rest.split_at(h);
+        let (w2, b2) = rest.split_at(N_WHEELS * h);
+        Ok(Self {
+            hidden: h,
+            w1: w1
+                .chunks_exact(N_SENSORS)
+                .map(|r| std::array::from_fn(|k| r[k]))
+                .collect(),
+            b1: b1.to_vec(),
+            w2: w2.to_vec(),
+            b2: [b2[0], b2[1]],
+            y: vec![[0.0; LANES]; h],
+            isa,
+        })
+    }
+
+    #[inline(always)]
+    fn step_body(&mut self, sensors: &[Lanes; N_SENSORS], wheels: &mut [Lanes; N_WHEELS]) {
+        for ((y, row), b) in self.y.iter_mut().zip(&self.w1).zip(&self.b1) {
+            let mut z = [0.0f32; LANES];
+            for (w, s) in row.iter().zip(sensors) {
+                axpy(&mut z, *w, s);
+            }
+            for v in z.iter_mut() {
+                *v += b;
+            }
+            *y = tanh_lanes(&z);
+        }
+        for ((out, row), b) in wheels
+            .iter_mut()
+            .zip(self.w2.chunks_exact(self.hidden))
+            .zip(&self.b2)
+        {
+            let mut u = [0.0f32; LANES];
+            for (w, y) in row.iter().zip(&self.y) {
+                axpy(&mut u, *w, y);
+            }
+            for v in u.iter_mut() {
+                *v += b;
+            }
+            *out = tanh_lanes(&u);
+        }
+    }
+}
+
+impl LaneController for MlpLanes {
+    fn reset(&mut self) {}
+
+    fn step(
+        &mut self,
+        sensors: &[Lanes; N_SENSORS],
+        _live: &[bool; LANES],
+        wheels: &mut [Lanes; N_WHEELS],
+    ) {
+        let isa = self.isa;
+        dispatch!(isa, || self.step_body(sensors, wheels));
+    }
+}
+
+/// Any scalar [`Controller`], one copy per lane, stepped one live lane at a
+/// time (frozen lanes are skipped). Used for NEAT networks.
+#[derive(Debug, Clone)]
+pub struct ScalarLanes<C> {
+    lanes: Vec<C>,
+}
+
+impl<C: Controller + Clone> ScalarLanes<C> {
+    /// [`LANES`] copies of `controller`.
+    pub fn new(controller: C) -> Self {
+        Self {
+            lanes: vec![controller; LANES],
+        }
+    }
+}
+
+impl<C: Controller> LaneController for ScalarLanes<C> {
+    fn reset(&mut self) {
+        self.lanes.iter_mut().for_each(|c| c.reset());
+    }
+
+    fn step(
+        &mut self,
+        sensors: &[Lanes; N_SENSORS],
+        live: &[bool; LANES],
+        wheels: &mut [Lanes; N_WHEELS],
+    ) {
+        for (l, c) in self.lanes.iter_mut().enumerate() {
+            if !live[l] {
+                continue;
+            }
+            let s: [f32; N_SENSORS] = std::array::from_fn(|k| sensors[k][l]);
+            let mut w = [0.0f32; N_WHEELS];
+            c.step(&s, &mut w);
+            wheels[0][l] = w[0];
+            wheels[1][l] = w[1];
+        }
+    }
+}
+
+/// What a batch shares across its genomes for the lane controllers (the
+/// ESN's tables), built once.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LaneContext {
+    /// MLP and NEAT.
+    None,
+    /// The ESN's reservoir laid out for the lanes.
+    Esn(EsnTables),
+}
+
+impl LaneContext {
+    /// Validate `ctx` against `spec` and lay it out.
+    pub fn new(spec: &ControllerSpec, ctx: &ControllerContext) -> Result<Self, ControllerError> {
+        ctx.validate(spec)?;
+        match (spec, ctx) {
+            (ControllerSpec::Esn(e), ControllerContext::Esn(r)) => {
+                Ok(LaneContext::Esn(EsnTables::new(e, r)?))
+            }
+            _ => Ok(LaneContext::None),
+        }
+    }
+}
+
+/// The lane controller of `genome`: the vector kernels for the ESN and the
+/// MLP, [`ScalarLanes`] for NEAT. Validates the genome as
+/// [`crate::controller::build`] does (same errors).
+pub fn build_lanes<'a>(
+    spec: &ControllerSpec,
+    ctx: &ControllerContext,
+    lane_ctx: &'a LaneContext,
+    genome: &Genome,
+    isa: Isa,
+) -> Result<Box<dyn LaneController + Send + 'a>, ControllerError> {
+    match (spec, lane_ctx, genome) {
+        (ControllerSpec::Esn(_), LaneContext::Esn(t), Genome::Dense(g)) => {
+            Ok(Box::new(EsnLanes::new(t, g, isa)?))
+        }
+        (ControllerSpec::Mlp(m), _, Genome::Dense(g)) => Ok(Box::new(MlpLanes::new(m, g, isa)?)),
+        (ControllerSpec::Neat(n), _, Genome::Neat(desc)) => {
+            ctx.validate(spec)?;
+            Ok(Box::new(ScalarLanes::new(NeatController::new(n, desc)?)))
+        }
+        // Every mismatch: `build` names the error.
+        _ => match build(spec, ctx, genome) {
+            Err(e) => Err(e),
+            Ok(_) => Err(ControllerError::ContextMismatch(format!(
+                "the {} controller's lane context does not match its controller context",
+                spec.kind_name()
+            ))),
+        },
+    }
+}
+
+/// Per-lane bookkeeping of an epoch (the same as [`crate::epoch::run_epoch`]).
+#[derive(Debug, Clone, Copy)]
+struct LaneState {
+    pose: Pose,
+    min_t: f64,
+    min_z: f64,
+    sum_t: f64,
+    reached_at: Option<u32>,
+    entered_other: bool,
+    collided_at: Option<u32>,
+}
+
+/// Play `controller` (reset first) through `epochs` (at most [`LANES`]),
+/// side by side. Same outcomes as [`crate::epoch::run_epoch`] on each epoch.
+/// Returns the number of robot-steps actually simulated (steps before a
+/// freeze) beside the outcomes.
+///
+/// `epochs` must have been prepared with `spec` (see
+/// [`PreparedEpoch::check_steps`]).
+pub fn run_lanes(
+    spec: &ExperimentSpec,
+    epochs: &[PreparedEpoch],
+    controller: &mut dyn LaneController,
+) -> (Vec<EpochOutcome>, u64) {
+    assert!(epochs.len() <= LANES, "at most {LANES} epochs per group");
+    let robot = &spec.robot;
+    let (radius, range) = (robot.radius, spec.sensors.range);
+    let steps = spec.epoch.steps;
+    let k = epochs.len();
+    controller.reset();
+    let mut st: Vec<LaneState> = epochs
+        .iter()
+        .map(|e| LaneState {
+            pose: start_pose(&e.maze, e.noise.start),
+            min_t: f64::INFINITY,
+            min_z: f64::INFINITY,
+            sum_t: 0.0,
+            reached_at: None,
+            entered_other: false,
+            collided_at: None,
+        })
+        .collect();
+    let mut live = [false; LANES];
+    live[..k].iter_mut().for_each(|v| *v = true);
+    let mut n_live = k;
+    let mut sensors = [[0.0f32; LANES]; N_SENSORS];
+    let mut wheels = [[0.0f32; LANES]; N_WHEELS];
+    let mut simulated = 0u64;
+    let mut one = [0.0f32; N_SENSORS];
+
+    for t in 1..=steps {
+        let i = (t - 1) as usize;
+        if n_live > 0 {
+            for (l, (s, e)) in st.iter().zip(epochs).enumerate() {
+                if live[l] {
+                    read(
+                        &e.maze,
+                        &s.pose,
+                        radius,
+                        range,
+                        &e.noise.sensor[i],
+                        &mut one,
+                    );
+                    for (kk, v) in one.iter().enumerate() {
+                        sensors[kk][l] = *v;
+                    }
+                }
+            }
+            controller.step(&sensors, &live, &mut wheels);
+            for (l, (s, e)) in st.iter_mut().zip(epochs).enumerate() {
+                if !live[l] {
+                    continue;
+                }
+                simulated += 1;
+                let cmd = [command(wheels[0][l]), command(wheels[1][l])];
+                match step(&e.maze, robot, s.pose, cmd, e.noise.motor[i]) {
+                    StepOutcome::Moved(p) => s.pose = p,
+                    StepOutcome::Collided | StepOutcome::LeftMaze => {
+                        s.collided_at = Some(t);
+                        live[l] = false;
+                        n_live -= 1;
+                    }
+                }
+            }
+        }
+        for (s, e) in st.iter_mut().zip(epochs) {
+            let maze = &e.maze;
+            let p = s.pose.pos();
+            let d2t = maze.d2_u(p, maze.target);
+            let d2z = maze.d2_u(p, maze.entry);
+            s.min_t = s.min_t.min(d2t);
+            s.min_z = s.min_z.min(d2z);
+            s.sum_t += d2t;
+            if s.reached_at.is_none() {
+                if maze.in_target_region(p) {
+                    s.reached_at = Some(t);
+                } else if maze
+                    .entered_branch(p)
+                    .is_some_and(|b| b != maze.target_index)
+                {
+                    s.entered_other = true;
+                }
+            }
+        }
+    }
+    let outcomes = st
+        .iter()
+        .zip(epochs)
+        .map(|(s, e)| EpochOutcome {
+            min_d2_target: s.min_t,
+            min_d2_entry: s.min_z,
+            mean_d2_target: s.sum_t / f64::from(steps),
+            reached_at: s.reached_at,
+            stayed: e.maze.in_target_region(s.pose.pos()),
+            direct: s.reached_at.is_some() && !s.entered_other,
+            collided_at: s.collided_at,
+        })
+        .collect();
+    (outcomes, simulated)
+}
+
+/// One genome's lane controller through all `prepared` epochs, [`LANES`] at a
+/// time, in order: the lockstep equivalent of
+/// [`crate::eval::evaluate_controller`] (bitwise the same result).
+pub fn evaluate_lockstep(
+    spec: &ExperimentSpec,
+    prepared: &[PreparedEpoch],
+    controller: &mut dyn LaneController,
+) -> GenomeEval {
+    let mut outcomes = Vec::with_capacity(prepared.len());
+    for group in prepared.chunks(LANES) {
+        outcomes.extend(run_lanes(spec, group, controller).0);
+    }
+    let fitness = mean_fitness(spec.fitness.kind, &outcomes);
+    GenomeEval { outcomes, fitness }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controller::neat::{random_desc, NeatSpec};
+    use crate::epoch::epochs;
+    use crate::eval::evaluate_controller;
+    use crate::seeds::{rng, uniform};
+    use crate::Experiment;
+
+    /// Random genomes; every third one damped (weights / 50) so that its
+    /// robots move slowly and some epochs run to `T` without a freeze.
+    fn genomes(spec: &ControllerSpec, count: usize, scale: f64) -> Vec<Genome> {
+        (0..count)
+            .map(|i| {
+                let scale = if i % 3 == 0 { scale / 50.0 } else { scale };
+                match spec.genome_len() {
+                    Some(n) => {
+                        let mut r = rng(7, "lockstep-test", 0, i as u64);
+                        Genome::Dense((0..n).map(|_| uniform(&mut r, -scale, scale)).collect())
+                    }
+                    None => {
+                        let mut d = random_desc(50, 5, i as u64);
+                        d.links.iter_mut().for_each(|l| l.weight *= scale);
+                        Genome::Neat(d)
+                    }
+                }
+            })
+            .collect()
+    }
+
+    /// Lockstep outcomes equal the reference bit for bit (`f64::to_bits` on
+    /// every distance, and every step count) for each instruction set the
+    /// CPU has.
+    fn assert_bitwise(controller: ControllerSpec, n_genomes: usize, scale: f64, k: u32) {
+        let mut spec = ExperimentSpec {
+            controller,
+            ..ExperimentSpec::default()
+        };
+        spec.epoch.epochs = k;
+        let exp = Experiment::new(spec, 11).unwrap();
+        let spec = exp.spec();
+        let lane_ctx = LaneContext::new(&spec.controller, exp.context()).unwrap();
+        let mut isas = vec![Isa::Baseline];
+        if Isa::detect() != Isa::Baseline {
+            isas.push(Isa::detect());
+        }
+        #[cfg(target_arch = "x86_64")]
+        if Isa::detect() == Isa::Avx512 {
+            isas.push(Isa::Avx2);
+        }
+        let mut frozen_and_not = (0, 0);
+        for (gi, g) in genomes(&spec.controller, n_genomes, scale)
+            .iter()
+            .enumerate()
+        {
+            let descs = epochs(
+                spec,
+                11,
+                "lockstep-test",
+                gi as u64,
+                spec.epoch.epochs as usize,
+            );
+            let prepared = PreparedEpoch::all(spec, &descs).unwrap();
+            let mut reference = build(&spec.controller, exp.context(), g).unwrap();
+            let want = evaluate_controller(spec, &prepared, reference.as_mut());
+            for &isa in &isas {
+                let mut lanes =
+                    build_lanes(&spec.controller, exp.context(), &lane_ctx, g, isa).unwrap();
+                let got = evaluate_lockstep(spec, &prepared, lanes.as_mut());
+                assert_eq!(got.outcomes.len(), want.outcomes.len());
+                for (e, (a, b)) in got.outcomes.iter().zip(&want.outcomes).enumerate() {
+                    let bits = |o: &EpochOutcome| {
+                        (
+                            o.min_d2_target.to_bits(),
+                            o.min_d2_entry.to_bits(),
+                            o.mean_d2_target.to_bits(),
+                            o.reached_at,
+                            o.stayed,
+                            o.direct,
+                            o.collided_at,
+                        )
+                    };
+                    assert_eq!(bits(a), bits(b), "genome {gi}, epoch {e}, {isa:?}");
+                }
+                assert_eq!(got.fitness.to_bits(), want.fitness.to_bits());
+            }
+            for o in &want.outcomes {
+                if o.collided_at.is_some() {
+                    frozen_and_not.0 += 1;
+                } else {
+                    frozen_and_not.1 += 1;
+                }
+            }
+        }
+        // The comparison covered both frozen and free-running epochs.
+        assert!(
+            frozen_and_not.0 > 0 && frozen_and_not.1 > 0,
+            "{frozen_and_not:?}"
+        );
+    }
+
+    #[test]
+    fn lockstep_esn_is_bitwise_the_reference() {
+        assert_bitwise(ControllerSpec::default(), 24, 0.5, 16);
+    }
+
+    #[test]
+    fn lockstep_esn_direct_links_and_partial_groups_are_bitwise_the_reference() {
+        let c = ControllerSpec::Esn(EsnSpec {
+            n: 50,
+            direct_links: true,
+            ..EsnSpec::default()
+        });
+        // 21 epochs: one full group and one of 5 lanes.
+        assert_bitwise(c, 8, 0.5, 21);
+    }
+
+    #[test]
+    fn lockstep_mlp_is_bitwise_the_reference() {
+        assert_bitwise(ControllerSpec::Mlp(MlpSpec::default()), 24, 1.0, 16);
+    }
+
+    #[test]
+    fn lockstep_neat_is_bitwise_the_reference() {
+        assert_bitwise(ControllerSpec::Neat(NeatSpec::default()), 8, 1.0, 16);
+    }
+
+    #[test]
+    fn lockstep_build_refuses_bad_genomes_like_build() {
+        let exp = Experiment::new(ExperimentSpec::default(), 3).unwrap();
+        let spec = exp.spec();
+        let lane_ctx = LaneContext::new(&spec.controller, exp.context()).unwrap();
+        let mut g = vec![0.0; 200];
+        g[5] = f64::INFINITY;
+        for bad in [Genome::Dense(vec![0.0; 7]), Genome::Dense(g)] {
+            let want = build(&spec.controller, exp.context(), &bad).err();
+            let got = build_lanes(
+                &spec.controller,
+                exp.context(),
+                &lane_ctx,
+                &bad,
+                Isa::detect(),
+            )
+            .err();
+            assert!(want.is_some());
+            assert_eq!(got, want);
+        }
+    }
+}
