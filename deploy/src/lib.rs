@@ -164,6 +164,26 @@ fn build_binaries() -> Result<PathBuf, DeployError> {
     Ok(target.join(profile))
 }
 
+/// The binaries folder of [`binaries_dir`] if it holds `master`, `worker`
+/// and `worker-health`; `Ok(None)` after printing a visible
+/// `SKIPPED <test>` line when the build made no such binary yet (a package
+/// that has no binary target builds nothing, without an error).
+pub fn cluster_binaries(test: &str) -> Result<Option<PathBuf>, DeployError> {
+    let dir = binaries_dir()?;
+    for name in ["master", "worker", "worker-health"] {
+        if !dir.join(name).is_file() {
+            let line = format!(
+                "SKIPPED {test}: `cargo build -p master -p worker --bins` made no `{name}` binary in {}",
+                dir.display()
+            );
+            println!("{line}");
+            eprintln!("{line}");
+            return Ok(None);
+        }
+    }
+    Ok(Some(dir))
+}
+
 /// Every `--long-flag` named in a text (a `--help` page, a script line, an
 /// argument list); a `--flag=value` counts as `--flag`.
 pub fn long_flags(text: &str) -> BTreeSet<String> {

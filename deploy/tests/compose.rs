@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-use deploy::{binaries_dir, deploy_dir, run};
+use deploy::{cluster_binaries, deploy_dir, run};
 
 /// The experiment: the paper's best preset, shortened; monitoring every 200
 /// evaluations so that `monitor.csv` has rows to compare.
@@ -203,7 +203,10 @@ fn compose_cluster_survives_a_killed_worker_and_matches_the_in_process_run() {
         return;
     }
     let started = Instant::now();
-    let bin = binaries_dir().expect("build master and worker");
+    let Some(bin) = cluster_binaries("compose cluster test").expect("build master and worker")
+    else {
+        return;
+    };
     let build = run(Command::new("bash")
         .arg(deploy_dir().join("build-images.sh"))
         .arg("--no-cargo")

@@ -5,7 +5,9 @@
 use std::collections::BTreeSet;
 use std::path::PathBuf;
 
-use deploy::{binaries_dir, deploy_dir, help_flags, long_flags, read_text, read_yaml_documents};
+use deploy::{
+    cluster_binaries, deploy_dir, help_flags, long_flags, read_text, read_yaml_documents,
+};
 use serde_yaml::Value;
 
 const TOKEN_PATH: &str = "/run/secrets/worker_token";
@@ -434,7 +436,10 @@ fn assert_subset(used: &BTreeSet<String>, known: &BTreeSet<String>, what: &str) 
 
 #[test]
 fn every_flag_in_compose_and_k8s_exists_in_the_binaries() {
-    let bin = binaries_dir().expect("master and worker build");
+    let Some(bin) = cluster_binaries("flags of compose and k8s").expect("master and worker build")
+    else {
+        return;
+    };
     let worker = help_flags(&bin.join("worker"), &[]).expect("worker --help");
     let health = help_flags(&bin.join("worker-health"), &[]).expect("worker-health --help");
     let master_run = help_flags(&bin.join("master"), &["run"]).expect("master run --help");

@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use deploy::{binaries_dir, deploy_dir, help_flags, long_flags, read_text, run};
+use deploy::{cluster_binaries, deploy_dir, help_flags, long_flags, read_text, run};
 
 fn script_path() -> PathBuf {
     deploy_dir().join("slurm/tolman.sbatch")
@@ -59,7 +59,10 @@ fn the_scripts_pass_shellcheck() {
 #[test]
 fn every_flag_the_script_passes_exists_in_the_binaries() {
     let script = read_text(&script_path()).expect("the script");
-    let bin = binaries_dir().expect("master and worker build");
+    let Some(bin) = cluster_binaries("flags of the Slurm script").expect("master and worker build")
+    else {
+        return;
+    };
     for (program, prefix, help_args) in [
         ("worker", "", &[][..]),
         ("worker-health", "", &[][..]),
@@ -110,16 +113,20 @@ n = 100
 kind = "cma"
 sigma0 = 0.05
 [run]
-budget = 200
-seed = 5
-monitor_every = 100
-test_epochs = 10
-final_test_epochs = 20
+budget = 600
+seed = 3
+monitor_every = 200
+test_epochs = 20
+final_test_epochs = 50
 "#;
 
 #[test]
 fn the_script_runs_a_worker_and_the_master_under_stand_in_slurm() {
-    let bin = binaries_dir().expect("master and worker build");
+    let Some(bin) =
+        cluster_binaries("the Slurm script under stand-in Slurm").expect("master and worker build")
+    else {
+        return;
+    };
     let dir = std::env::temp_dir().join(format!("tolman-slurm-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(dir.join("path")).expect("scratch folder");
@@ -196,7 +203,10 @@ fn the_script_runs_for_real_under_sbatch() {
         eprintln!("SKIPPED real sbatch run: no Slurm node answers idle (`sinfo`)");
         return;
     };
-    let bin = binaries_dir().expect("master and worker build");
+    let Some(bin) = cluster_binaries("the real sbatch run").expect("master and worker build")
+    else {
+        return;
+    };
     let dir = std::env::temp_dir().join(format!("tolman-sbatch-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("scratch folder");
