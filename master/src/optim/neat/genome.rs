@@ -325,7 +325,6 @@ pub fn crossover<R: Rng>(
     rng: &mut R,
 ) -> NeatGenome {
     let mut conns: Vec<ConnGene> = Vec::with_capacity(fitter.conns.len());
-    let mut pairs: std::collections::BTreeSet<(u32, u32)> = Default::default();
     let mut j = 0;
     for g in &fitter.conns {
         while j < other.conns.len() && other.conns[j].innovation < g.innovation {
@@ -353,27 +352,26 @@ pub fn crossover<R: Rng>(
         } else if !g.enabled && p.disabled_gene_rule == DisabledGeneRule::Paper {
             child.enabled = !rng.random_bool(p.disabled_gene_prob);
         }
-        if pairs.insert((child.from, child.to)) {
-            conns.push(child);
-        }
+        conns.push(child);
     }
-    let mut nodes: Vec<NodeGene> = fitter
+    // The same link invented in two generations has two innovations: keep
+    // the first (rare, so checked on a sorted copy first).
+    let key = |c: &ConnGene| (u64::from(c.from) << 32) | u64::from(c.to);
+    let mut keys: Vec<u64> = conns.iter().map(key).collect();
+    keys.sort_unstable();
+    if keys.windows(2).any(|w| w[0] == w[1]) {
+        let mut seen = std::collections::BTreeSet::new();
+        conns.retain(|c| seen.insert(key(c)));
+    }
+    let mut used: Vec<u32> = conns.iter().flat_map(|c| [c.from, c.to]).collect();
+    used.sort_unstable();
+    used.dedup();
+    let nodes: Vec<NodeGene> = fitter
         .nodes
         .iter()
-        .filter(|n| n.kind != NeatNodeKind::Hidden)
+        .filter(|n| n.kind != NeatNodeKind::Hidden || used.binary_search(&n.id).is_ok())
         .copied()
         .collect();
-    let mut used: std::collections::BTreeSet<u32> = Default::default();
-    for c in &conns {
-        used.insert(c.from);
-        used.insert(c.to);
-    }
-    for n in &fitter.nodes {
-        if n.kind == NeatNodeKind::Hidden && used.contains(&n.id) {
-            nodes.push(*n);
-        }
-    }
-    nodes.sort_by_key(|n| n.id);
     NeatGenome { nodes, conns }
 }
 
