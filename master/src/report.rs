@@ -421,6 +421,12 @@ where
                     .draw_series(std::iter::once(Polygon::new(band, c.mix(0.15))))
                     .map_err(e)?;
                 chart
+                    .draw_series(
+                        b.iter()
+                            .map(|x| Circle::new((x.0, x.1.max(1e-9)), 3, c.filled())),
+                    )
+                    .map_err(e)?;
+                chart
                     .draw_series(LineSeries::new(
                         b.iter().map(|x| (x.0, x.1.max(1e-9))),
                         c.stroke_width(2),
@@ -466,6 +472,9 @@ where
                     .collect();
                 chart
                     .draw_series(std::iter::once(Polygon::new(band, c.mix(0.15))))
+                    .map_err(e)?;
+                chart
+                    .draw_series(b.iter().map(|x| Circle::new((x.0, x.1), 3, c.filled())))
                     .map_err(e)?;
                 chart
                     .draw_series(LineSeries::new(

@@ -17,10 +17,33 @@ pub struct TestStats {
     pub stay: f64,
     /// Fraction that reached the target without entering another branch.
     pub direct: f64,
-    /// Mean time to target over the epochs that reached it (steps); NaN if none.
+    /// Mean time to target over the epochs that reached it (steps); NaN if
+    /// none (`null` in JSON).
+    #[serde(with = "nan_as_null")]
     pub time_mean: f64,
-    /// Standard deviation of the time to target (steps); NaN if fewer than 2.
+    /// Standard deviation of the time to target (steps); NaN if fewer than 2
+    /// (`null` in JSON).
+    #[serde(with = "nan_as_null")]
     pub time_sd: f64,
+}
+
+/// JSON has no NaN: write it as `null` and read `null` back as NaN, so that
+/// champion files and checkpoints of runs that never reached the target
+/// round-trip.
+pub mod nan_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if x.is_nan() {
+            s.serialize_none()
+        } else {
+            s.serialize_some(x)
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
 }
 
 impl TestStats {
@@ -110,6 +133,20 @@ mod tests {
         assert_eq!(s.time_mean, 50.0);
         assert!((s.time_sd - 200f64.sqrt()).abs() < 1e-12);
         assert_eq!(s.fitness, 1.5);
+    }
+
+    #[test]
+    fn stats_without_any_success_round_trip_through_json() {
+        let s = TestStats::from_outcomes(&[outcome(None, false, false)], 3.0);
+        assert!(s.time_mean.is_nan() && s.time_sd.is_nan());
+        let json = serde_json::to_string(&s).unwrap();
+        assert!(json.contains("\"time_mean\":null"), "{json}");
+        let back: TestStats = serde_json::from_str(&json).unwrap();
+        assert!(back.time_mean.is_nan() && back.time_sd.is_nan());
+        assert_eq!(back.success, 0.0);
+        let t = TestStats::from_outcomes(&[outcome(Some(7), true, true), outcome(Some(9), true, true)], 1.0);
+        let back: TestStats = serde_json::from_str(&serde_json::to_string(&t).unwrap()).unwrap();
+        assert_eq!(back, t);
     }
 
     #[test]
