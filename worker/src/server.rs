@@ -2,6 +2,11 @@
 //! out (mini-redis style, so tests bind port 0 and stop it at will).
 
 use std::future::Future;
+use std::time::Duration;
+
+/// After shutdown and the last in-flight request, how long replies get to
+/// flush before remaining (idle) connections are closed.
+const SHUTDOWN_GRACE: Duration = Duration::from_millis(500);
 
 use proto::convert::{Limits, WorkerInfo};
 use proto::wire::evaluator_server::EvaluatorServer;
@@ -90,6 +95,7 @@ pub async fn serve(
         worker_id,
     };
     let service = EvaluatorService::new(info, pool, config.cache_capacity);
+    let in_flight = service.in_flight();
     let max = usize::try_from(config.limits.max_request_bytes).unwrap_or(usize::MAX);
     let auth = TokenCheck::new(config.token.as_deref());
     let evaluator = InterceptedService::new(
@@ -117,6 +123,7 @@ pub async fn serve(
     tracing::info!(%local, threads = config.threads, "worker serving");
     let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
     let reporter_for_shutdown = reporter.clone();
+    let (fired_tx, fired_rx) = tokio::sync::oneshot::channel::<()>();
     let signal = async move {
         shutdown.await;
         tracing::info!("shutting down: health NOT_SERVING, finishing in-flight work");
@@ -126,13 +133,30 @@ pub async fn serve(
         reporter_for_shutdown
             .set_service_status("", tonic_health::ServingStatus::NotServing)
             .await;
+        let _ = fired_tx.send(());
     };
-    builder
+    let server = builder
         .add_service(health)
         .add_service(reflection)
         .add_service(evaluator)
-        .serve_with_incoming_shutdown(incoming, signal)
-        .await?;
+        .serve_with_incoming_shutdown(incoming, signal);
+    // Graceful shutdown waits for clients to close their connections; an
+    // idle client that never does must not keep the worker alive. Once the
+    // signal has fired and no request is in flight, allow a short grace for
+    // the last replies to flush, then stop.
+    let drained = async move {
+        if fired_rx.await.is_err() {
+            std::future::pending::<()>().await;
+        }
+        while in_flight.load(std::sync::atomic::Ordering::SeqCst) > 0 {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        tokio::time::sleep(SHUTDOWN_GRACE).await;
+    };
+    tokio::select! {
+        r = server => r?,
+        () = drained => tracing::info!("in-flight work done; closing remaining connections"),
+    }
     tracing::info!("worker stopped");
     Ok(())
 }

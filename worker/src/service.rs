@@ -1,6 +1,7 @@
 //! The `tolman.v1.Evaluator` implementation: decode and validate through
 //! `proto::convert`, evaluate on the CPU pool, encode the reply.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
 use common::{Experiment, GenomeEval};
@@ -23,6 +24,23 @@ struct Inner {
     info: WorkerInfo,
     pool: CpuPool,
     cache: ExperimentCache,
+    in_flight: Arc<AtomicUsize>,
+}
+
+/// Counts a request as in flight while alive.
+struct InFlight(Arc<AtomicUsize>);
+
+impl InFlight {
+    fn new(counter: &Arc<AtomicUsize>) -> Self {
+        counter.fetch_add(1, Ordering::SeqCst);
+        Self(counter.clone())
+    }
+}
+
+impl Drop for InFlight {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::SeqCst);
+    }
 }
 
 impl EvaluatorService {
@@ -35,8 +53,14 @@ impl EvaluatorService {
                 info,
                 pool,
                 cache: ExperimentCache::new(cache_capacity),
+                in_flight: Arc::new(AtomicUsize::new(0)),
             }),
         }
+    }
+
+    /// Requests being evaluated now (read by the shutdown protocol).
+    pub fn in_flight(&self) -> Arc<AtomicUsize> {
+        self.inner.in_flight.clone()
     }
 
     /// What the handshake reports.
@@ -138,6 +162,7 @@ impl wire::evaluator_server::Evaluator for EvaluatorService {
         &self,
         request: Request<wire::EvaluateRequest>,
     ) -> Result<Response<wire::EvaluateReply>, Status> {
+        let _counted = InFlight::new(&self.inner.in_flight);
         let req = request.into_inner();
         let span = tracing::debug_span!(
             "batch",

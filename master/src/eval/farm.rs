@@ -689,8 +689,20 @@ impl Farm {
     /// Handle an answer that belongs to an earlier job (a late duplicate).
     fn on_late(&mut self, done: AttemptDone, a: Attempt) -> Result<(), EvalError> {
         self.slots[done.slot].in_flight = self.slots[done.slot].in_flight.saturating_sub(1);
-        let Ok(evals) = done.result else {
-            return Ok(());
+        let evals = match done.result {
+            Ok(evals) => evals,
+            Err(Failure::Worker(e)) => {
+                self.fail_slot(done.slot, e);
+                return Ok(());
+            }
+            Err(Failure::UnknownExperiment) => {
+                self.slots[done.slot].knows = None;
+                return Ok(());
+            }
+            Err(Failure::Rejected(_)) => {
+                self.slots[done.slot].stats.failures += 1;
+                return Ok(());
+            }
         };
         let n = evals.len();
         self.account(&a, done.slot, n);
