@@ -144,7 +144,10 @@ mod tests {
         let back: TestStats = serde_json::from_str(&json).unwrap();
         assert!(back.time_mean.is_nan() && back.time_sd.is_nan());
         assert_eq!(back.success, 0.0);
-        let t = TestStats::from_outcomes(&[outcome(Some(7), true, true), outcome(Some(9), true, true)], 1.0);
+        let t = TestStats::from_outcomes(
+            &[outcome(Some(7), true, true), outcome(Some(9), true, true)],
+            1.0,
+        );
         let back: TestStats = serde_json::from_str(&serde_json::to_string(&t).unwrap()).unwrap();
         assert_eq!(back, t);
     }
