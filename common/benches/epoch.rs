@@ -114,5 +114,52 @@ fn bench_controller_step(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_epochs, bench_controller_step);
+/// One evaluation (`K = 16` epochs of `T = 200` steps) of a stationary genome
+/// through the lockstep lanes (the production path of `evaluate_batch`);
+/// throughput in robot-steps, so criterion's `elem/s` inverted is ns per
+/// step.
+fn bench_lockstep(c: &mut Criterion) {
+    use common::lockstep::{build_lanes, evaluate_lockstep, Isa, LaneContext};
+    let mut group = c.benchmark_group("lockstep_eval_16x200");
+    let cases = [
+        ("esn100", ControllerSpec::Esn(EsnSpec::default())),
+        ("mlp", ControllerSpec::Mlp(MlpSpec::default())),
+        ("neat50", ControllerSpec::Neat(NeatSpec::default())),
+    ];
+    for (name, controller) in cases {
+        let spec = ExperimentSpec {
+            controller,
+            ..ExperimentSpec::default()
+        };
+        let exp = Experiment::new(spec, SEED).expect("the bench spec is valid");
+        let spec = exp.spec();
+        let k = spec.epoch.epochs as usize;
+        let prepared = PreparedEpoch::all(spec, &epochs(spec, SEED, "bench", 0, k))
+            .expect("drawn epochs are valid");
+        let lane_ctx = LaneContext::new(&spec.controller, exp.context()).expect("valid context");
+        let genome = stationary(&spec.controller);
+        let mut ctl = build_lanes(
+            &spec.controller,
+            exp.context(),
+            &lane_ctx,
+            &genome,
+            Isa::detect(),
+        )
+        .expect("the bench genome is valid");
+        let out = evaluate_lockstep(spec, &prepared, ctl.as_mut());
+        assert!(
+            out.outcomes.iter().all(|o| o.collided_at.is_none()),
+            "{name}: the stationary robots must not collide"
+        );
+        group.throughput(criterion::Throughput::Elements(
+            (k as u64) * u64::from(spec.epoch.steps),
+        ));
+        group.bench_function(name, |b| {
+            b.iter(|| black_box(evaluate_lockstep(spec, &prepared, ctl.as_mut())))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_epochs, bench_controller_step, bench_lockstep);
 criterion_main!(benches);

@@ -72,6 +72,9 @@ pub enum Command {
     },
     /// List the presets.
     Presets,
+    /// Measure ns per robot-step, optimiser overheads and (with --workers)
+    /// the farm's throughput against in-process.
+    Bench(crate::bench::BenchArgs),
 }
 
 /// Where evaluations run: in-process (default) or on workers.
@@ -166,6 +169,7 @@ pub fn main() -> std::process::ExitCode {
 
 fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Bench(args) => crate::bench::run(&args),
         Command::Presets => {
             for (name, _) in PRESETS {
                 let cfg = RunConfig::preset(name)?;

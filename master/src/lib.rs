@@ -5,6 +5,7 @@
 //! Vickrey fitness-thresholding transform, and (as they land) the generation
 //! loop, the farm of workers and the command-line interface.
 
+pub mod bench;
 pub mod cli;
 pub mod config;
 pub mod eval;

@@ -1,0 +1,357 @@
+//! `master bench`: the figures a user needs to size a cluster.
+//!
+//! - `ns_per_step`: CPU time of this thread per robot-step, for ESN-100,
+//!   the MLP and NEAT networks of 50 hidden nodes, through the production
+//!   path ([`common::eval::evaluate_prepared`], the lockstep lanes), single
+//!   thread, on genomes whose robots stay still (so that every one of the
+//!   `K x T` steps is simulated, controller and sensors doing all their
+//!   work: the worst case per evaluation); beside it `us_per_eval` (one
+//!   evaluation = `K` epochs) and `evals_per_s_per_core`; and
+//!   `us_per_eval_sigma0`, on genomes drawn as CMA-ES's first generation
+//!   (`σ0` of SPEC §9; most robots freeze early, so evaluations are
+//!   cheaper).
+//! - `cma_overhead_us_per_eval`: CMA-ES ask + tell CPU time per evaluation
+//!   on the ESN-100 readout (n = 200, default λ), the fitness being a cheap
+//!   quadratic.
+//! - `neat_ms_per_generation`: NEAT (`tolman` preset, population 500) ask +
+//!   tell CPU time per generation, with random fitness.
+//! - with `--workers`: evaluations/s of the in-process pool
+//!   (`local_evals_per_s`, all local cores) and of the farm on the given
+//!   workers (`cluster_evals_per_s`) on the same ESN-100 jobs, and
+//!   `cluster_efficiency = cluster / local`; on workers running on this
+//!   machine it is the fraction of in-process throughput the farm keeps
+//!   (1 = no overhead).
+//!
+//! Times are CPU time of the measuring thread (`/proc/thread-self/schedstat`
+//! on Linux, wall time elsewhere) so that a loaded machine inflates them
+//! less; the pool and the farm are measured in wall time (they use several
+//! threads and processes). `--json` prints one JSON object as the last line.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use common::controller::{esn::EsnSpec, mlp::MlpSpec, neat, ControllerSpec};
+use common::epoch::{epochs, EpochDesc, PreparedEpoch};
+use common::eval::evaluate_prepared;
+use common::seeds::{rng, uniform};
+use common::{Experiment, ExperimentSpec, Genome};
+use serde_json::json;
+
+use crate::cli::ClusterArgs;
+use crate::eval::{EvalJob, Evaluator};
+use crate::optim::cma::CmaEs;
+use crate::optim::neat::{Neat, NeatParams};
+use crate::optim::{Optimizer, Scored};
+
+/// Arguments of `master bench`.
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    /// Seconds of measurement per figure (CPU time of the simulation ones).
+    #[arg(long, default_value_t = 2.0)]
+    pub seconds: f64,
+    /// Print one JSON object with every figure as the last line.
+    #[arg(long)]
+    pub json: bool,
+    /// Workers to measure the farm on (with `--workers`), and the local pool.
+    #[command(flatten)]
+    pub cluster: ClusterArgs,
+}
+
+const SEED: u64 = 2009;
+
+/// One controller's simulation figures.
+#[derive(Debug, Clone, Copy)]
+struct SimFigures {
+    ns_per_step: f64,
+    us_per_eval: f64,
+    steps_per_eval: f64,
+}
+
+/// Run the benchmark and print its figures.
+pub fn run(args: &BenchArgs) -> Result<()> {
+    anyhow::ensure!(
+        args.seconds.is_finite() && args.seconds > 0.0,
+        "--seconds must be a positive number, got {}",
+        args.seconds
+    );
+    let isa = common::lockstep::Isa::detect();
+    println!(
+        "simulation: single thread, lockstep lanes ({isa:?}), CPU time per simulated robot-step"
+    );
+    let mut ns = serde_json::Map::new();
+    let mut us_eval = serde_json::Map::new();
+    let mut per_core = serde_json::Map::new();
+    let mut us_sigma0 = serde_json::Map::new();
+    for (name, controller) in controllers() {
+        let f = simulation(controller.clone(), args.seconds, stationary)
+            .with_context(|| format!("benchmarking {name}"))?;
+        let g = simulation(controller, args.seconds / 2.0, genomes)
+            .with_context(|| format!("benchmarking {name}"))?;
+        println!(
+            "  {name:<7} {:>8.1} ns/step  {:>8.1} us/eval  {:>8.0} evals/s/core  (all {:.0} steps/eval simulated); sigma0 genomes: {:.1} us/eval ({:.0} steps/eval before freezing)",
+            f.ns_per_step,
+            f.us_per_eval,
+            1e6 / f.us_per_eval,
+            f.steps_per_eval,
+            g.us_per_eval,
+            g.steps_per_eval
+        );
+        ns.insert(name.into(), json!(round(f.ns_per_step)));
+        us_eval.insert(name.into(), json!(round(f.us_per_eval)));
+        per_core.insert(name.into(), json!(round(1e6 / f.us_per_eval)));
+        us_sigma0.insert(name.into(), json!(round(g.us_per_eval)));
+    }
+    let cma = cma_overhead(args.seconds.min(2.0))?;
+    println!("cma-es (n = 200): {cma:.2} us/eval (ask + tell, CPU)");
+    let neat_ms = neat_generation(args.seconds.min(4.0))?;
+    println!("neat (population 500): {neat_ms:.2} ms/generation (ask + tell, CPU)");
+    let mut out = json!({
+        "machine": machine(),
+        "isa": format!("{isa:?}"),
+        "ns_per_step": ns,
+        "us_per_eval": us_eval,
+        "evals_per_s_per_core": per_core,
+        "us_per_eval_sigma0": us_sigma0,
+        "cma_overhead_us_per_eval": round(cma),
+        "neat_ms_per_generation": round(neat_ms),
+    });
+    if !args.cluster.workers.is_empty() {
+        let (local, cluster) = cluster_throughput(&args.cluster, args.seconds)?;
+        println!(
+            "esn100 throughput: in-process {local:.0} evals/s, farm {cluster:.0} evals/s, efficiency {:.3}",
+            cluster / local
+        );
+        out["local_evals_per_s"] = json!(round(local));
+        out["cluster_evals_per_s"] = json!(round(cluster));
+        out["cluster_efficiency"] = json!(round(cluster / local));
+    }
+    if args.json {
+        println!("{out}");
+    }
+    Ok(())
+}
+
+/// 4 significant digits, for readable JSON.
+fn round(v: f64) -> f64 {
+    if v == 0.0 || !v.is_finite() {
+        return v;
+    }
+    let scale = 10f64.powi(3 - v.abs().log10().floor() as i32);
+    (v * scale).round() / scale
+}
+
+fn controllers() -> Vec<(&'static str, ControllerSpec)> {
+    vec![
+        ("esn100", ControllerSpec::Esn(EsnSpec::default())),
+        ("mlp", ControllerSpec::Mlp(MlpSpec::default())),
+        ("neat50", ControllerSpec::Neat(neat::NeatSpec::default())),
+    ]
+}
+
+/// Genomes as an optimiser's first generations draw them: dense genes
+/// uniform with the standard deviation of SPEC's `σ0` (0.05 for the ESN,
+/// 0.5 for the MLP); NEAT networks of 50 hidden nodes, fan-in 5.
+fn genomes(spec: &ControllerSpec, count: usize) -> Vec<Genome> {
+    let sigma = match spec {
+        ControllerSpec::Esn(_) => 0.05,
+        _ => 0.5,
+    };
+    let half = sigma * 3f64.sqrt();
+    (0..count)
+        .map(|i| match spec.genome_len() {
+            Some(n) => {
+                let mut r = rng(SEED, "bench-genome", 0, i as u64);
+                Genome::Dense((0..n).map(|_| uniform(&mut r, -half, half)).collect())
+            }
+            None => Genome::Neat(neat::random_desc(50, 5, i as u64)),
+        })
+        .collect()
+}
+
+/// Genomes whose robots stay still and never collide (ESN readout and MLP
+/// output weights 0; NEAT networks of 50 hidden nodes whose output links
+/// weigh 0, so the outputs stay at sig(0) = 0.5): every step of every epoch
+/// is simulated and the controller does all its work on real sensor
+/// readings. The per-step figure of `master bench`.
+fn stationary(spec: &ControllerSpec, count: usize) -> Vec<Genome> {
+    (0..count)
+        .map(|i| match spec.genome_len() {
+            Some(n) => Genome::Dense(vec![0.0; n]),
+            None => {
+                let mut d = neat::random_desc(50, 5, i as u64);
+                for l in &mut d.links {
+                    if l.to == 9 || l.to == 10 {
+                        l.weight = 0.0;
+                    }
+                }
+                Genome::Neat(d)
+            }
+        })
+        .collect()
+}
+
+fn simulation(
+    controller: ControllerSpec,
+    seconds: f64,
+    pick: fn(&ControllerSpec, usize) -> Vec<Genome>,
+) -> Result<SimFigures> {
+    let spec = ExperimentSpec {
+        controller,
+        ..ExperimentSpec::default()
+    };
+    let exp = Experiment::new(spec, SEED)?;
+    let spec = exp.spec();
+    let k = spec.epoch.epochs as usize;
+    let genomes = pick(&spec.controller, 16);
+    let (mut cpu, mut evals, mut steps, mut round) = (0u64, 0u64, 0u64, 0u64);
+    // Fresh mazes every round, as generations have.
+    while (cpu as f64) < seconds * 1e9 {
+        let descs = epochs(spec, SEED, "bench", round, k);
+        let prepared = PreparedEpoch::all(spec, &descs)?;
+        let c0 = thread_cpu_ns();
+        let out = evaluate_prepared(&exp, &prepared, &genomes)?;
+        cpu += thread_cpu_ns().saturating_sub(c0);
+        evals += out.len() as u64;
+        steps += out
+            .iter()
+            .flat_map(|e| &e.outcomes)
+            .map(|o| u64::from(o.collided_at.unwrap_or(spec.epoch.steps)))
+            .sum::<u64>();
+        round += 1;
+    }
+    Ok(SimFigures {
+        ns_per_step: cpu as f64 / steps.max(1) as f64,
+        us_per_eval: cpu as f64 / 1e3 / evals.max(1) as f64,
+        steps_per_eval: steps as f64 / evals.max(1) as f64,
+    })
+}
+
+/// CMA-ES ask + tell, µs of CPU per evaluation, n = 200.
+fn cma_overhead(seconds: f64) -> Result<f64> {
+    let n = EsnSpec::default().n * 2;
+    let mut cma = CmaEs::builder(vec![0.0; n], 0.05).seed(SEED).build()?;
+    let (mut cpu, mut evals) = (0u64, 0u64);
+    let mut generation = 0u64;
+    while (cpu as f64) < seconds * 1e9 || generation < 20 {
+        let c0 = thread_cpu_ns();
+        let cands = cma.ask()?;
+        let scored: Vec<Scored> = cands
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                let f = match &c.genome {
+                    Genome::Dense(x) => x
+                        .iter()
+                        .enumerate()
+                        .map(|(j, v)| (j + 1) as f64 * v * v)
+                        .sum(),
+                    Genome::Neat(_) => 0.0,
+                };
+                Scored {
+                    id: c.id,
+                    fitness: f,
+                    tie_break: i as u64,
+                }
+            })
+            .collect();
+        cma.tell(&scored)?;
+        cpu += thread_cpu_ns().saturating_sub(c0);
+        evals += scored.len() as u64;
+        generation += 1;
+        if cma.stop().is_some() {
+            cma = CmaEs::builder(vec![0.0; n], 0.05)
+                .seed(SEED + generation)
+                .build()?;
+        }
+    }
+    Ok(cpu as f64 / 1e3 / evals.max(1) as f64)
+}
+
+/// NEAT ask + tell, ms of CPU per generation (population of the `tolman`
+/// preset), random fitness.
+fn neat_generation(seconds: f64) -> Result<f64> {
+    let params = NeatParams::from_preset("tolman", None)?;
+    let mut neat = Neat::new(params, 8, 2, SEED)?;
+    let (mut cpu, mut gens) = (0u64, 0u64);
+    while (cpu as f64) < seconds * 1e9 || gens < 5 {
+        let c0 = thread_cpu_ns();
+        let cands = neat.ask()?;
+        let mut r = rng(SEED, "bench-neat", gens, 0);
+        let scored: Vec<Scored> = cands
+            .iter()
+            .enumerate()
+            .map(|(i, c)| Scored {
+                id: c.id,
+                fitness: uniform(&mut r, 0.0, 10.0),
+                tie_break: i as u64,
+            })
+            .collect();
+        neat.tell(&scored)?;
+        cpu += thread_cpu_ns().saturating_sub(c0);
+        gens += 1;
+    }
+    Ok(cpu as f64 / 1e6 / gens as f64)
+}
+
+/// ESN-100 evaluations/s, wall time, of the in-process pool and of the farm
+/// on `cluster.workers`, on the same jobs (generations of 200 genomes).
+fn cluster_throughput(cluster: &ClusterArgs, seconds: f64) -> Result<(f64, f64)> {
+    let spec = ExperimentSpec::default();
+    let exp = Arc::new(Experiment::new(spec, SEED)?);
+    let genomes = genomes(&exp.spec().controller, 200);
+    let k = exp.spec().epoch.epochs as usize;
+    let job = |g: u64| EvalJob {
+        experiment: exp.clone(),
+        epochs: Arc::<[EpochDesc]>::from(epochs(exp.spec(), SEED, "bench", g, k)),
+        genomes: genomes.clone(),
+        generation: g,
+    };
+    let measure = |ev: &mut dyn Evaluator| -> Result<f64> {
+        // One warm-up job (connections, experiment upload, batch sizing).
+        ev.evaluate(&job(0))?;
+        let start = Instant::now();
+        let (mut evals, mut g) = (0u64, 1u64);
+        while start.elapsed().as_secs_f64() < seconds || g < 3 {
+            evals += ev.evaluate(&job(g))?.len() as u64;
+            g += 1;
+        }
+        Ok(evals as f64 / start.elapsed().as_secs_f64())
+    };
+    let local_args = ClusterArgs {
+        workers: Vec::new(),
+        ..cluster.clone()
+    };
+    let mut local = crate::cli::evaluator(&local_args)?;
+    let local_rate = measure(local.as_mut())?;
+    drop(local);
+    let mut farm = crate::cli::evaluator(cluster)?;
+    let farm_rate = measure(farm.as_mut())?;
+    Ok((local_rate, farm_rate))
+}
+
+/// CPU model and core count (Linux), for the record.
+fn machine() -> String {
+    let model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    format!("{model}, {cores} cores")
+}
+
+/// This thread's CPU time so far, ns (Linux); wall-clock ns elsewhere.
+fn thread_cpu_ns() -> u64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse().ok())
+        .unwrap_or_else(|| {
+            static START: std::sync::OnceLock<Instant> = std::sync::OnceLock::new();
+            START.get_or_init(Instant::now).elapsed().as_nanos() as u64
+        })
+}
