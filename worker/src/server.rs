@@ -121,7 +121,15 @@ pub async fn serve(
     }
     let local = listener.local_addr()?;
     tracing::info!(%local, threads = config.threads, "worker serving");
-    let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
+    // Without TCP_NODELAY, small replies wait for delayed ACKs (~40 ms).
+    let incoming = tokio_stream::StreamExt::map(
+        tokio_stream::wrappers::TcpListenerStream::new(listener),
+        |conn| {
+            conn.inspect(|s| {
+                let _ = s.set_nodelay(true);
+            })
+        },
+    );
     let reporter_for_shutdown = reporter.clone();
     let (fired_tx, fired_rx) = tokio::sync::oneshot::channel::<()>();
     let signal = async move {

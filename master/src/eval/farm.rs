@@ -557,8 +557,26 @@ impl Farm {
         h
     }
 
-    /// Genomes per batch for `slot`: about `target_batch` of its compute.
-    fn batch_size(&self, slot: usize, remaining: usize) -> usize {
+    /// Genomes per batch for `slot`: about `target_batch` of its compute,
+    /// but no more than the job's fair share per ready core (a small
+    /// generation is spread over every worker rather than sent whole).
+    fn batch_size(&self, slot: usize, remaining: usize, job_size: usize) -> usize {
+        let ready_cores: usize = self
+            .slots
+            .iter()
+            .filter(|s| s.state == State::Ready)
+            .map(|s| s.info.as_ref().map_or(1, |i| i.cores as usize).max(1))
+            .sum();
+        let share = job_size.div_ceil(ready_cores.max(1)).max(1);
+        let cores = self.slots[slot]
+            .info
+            .as_ref()
+            .map_or(1, |i| i.cores as usize)
+            .max(1);
+        self.batch_size_by_rate(slot, remaining).min(share * cores)
+    }
+
+    fn batch_size_by_rate(&self, slot: usize, remaining: usize) -> usize {
         let s = &self.slots[slot];
         let cores = s.info.as_ref().map_or(1, |i| i.cores as usize).max(1);
         let cap = s
@@ -782,7 +800,7 @@ impl Farm {
                     continue;
                 }
                 if cursor < n {
-                    let size = self.batch_size(slot, n - cursor);
+                    let size = self.batch_size(slot, n - cursor, n);
                     batches.push(Batch {
                         start: cursor,
                         end: cursor + size,
@@ -803,10 +821,23 @@ impl Farm {
                 }
                 let mut oldest: Option<(Instant, usize)> = None;
                 for a in self.attempts.values() {
+                    if a.job != job_id {
+                        continue;
+                    }
+                    // A straggler: out for longer than twice its expected
+                    // time (duplicating sooner wastes cores that are busy).
+                    let b = &batches[a.batch];
+                    let expected = self.slots[a.slot]
+                        .rate
+                        .filter(|r| *r > 0.0)
+                        .map_or(Duration::ZERO, |r| {
+                            Duration::from_secs_f64((b.end - b.start) as f64 / r)
+                        });
                     if a.job == job_id
                         && a.slot != slot
-                        && batches[a.batch].done_by.is_none()
-                        && !batches[a.batch].duplicated
+                        && b.done_by.is_none()
+                        && !b.duplicated
+                        && a.started.elapsed() > expected * 2
                         && oldest.is_none_or(|(t, _)| a.started < t)
                     {
                         oldest = Some((a.started, a.batch));
@@ -958,10 +989,15 @@ impl Farm {
     }
 
     /// How long to sleep at most before looking again (backoff expiries,
-    /// re-resolution, the worker-wait limit).
+    /// stragglers, re-resolution, the worker-wait limit).
     fn next_timer(&self) -> Duration {
         let now = Instant::now();
-        let mut t = Duration::from_millis(500);
+        let mut t = if self.attempts.is_empty() {
+            Duration::from_millis(500)
+        } else {
+            // Look again soon for stragglers to duplicate.
+            Duration::from_millis(10)
+        };
         for s in &self.slots {
             if let State::Backoff { until } = s.state {
                 t = t.min(until.saturating_duration_since(now));
