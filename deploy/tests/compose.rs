@@ -13,8 +13,9 @@ use std::time::{Duration, Instant};
 
 use deploy::{cluster_binaries, deploy_dir, run};
 
-/// The experiment: the paper's best preset, shortened; monitoring every 200
-/// evaluations so that `monitor.csv` has rows to compare.
+/// The experiment: the paper's best preset, shortened (about 9 s in-process
+/// here, 105 generations, so that a worker is killed well before the end);
+/// monitoring every 500 evaluations so that `monitor.csv` has rows.
 const CONFIG: &str = r#"name = "compose-test"
 description = "esn-fi-vickrey, shortened for the compose test"
 
@@ -31,10 +32,10 @@ kind = "cma"
 sigma0 = 0.05
 
 [run]
-budget = 600
+budget = 2000
 runs = 1
 seed = 3
-monitor_every = 200
+monitor_every = 500
 test_epochs = 20
 final_test_epochs = 50
 "#;
@@ -213,6 +214,7 @@ fn compose_cluster_survives_a_killed_worker_and_matches_the_in_process_run() {
         .env("TOLMAN_BIN_DIR", &bin))
     .expect("deploy/build-images.sh");
     eprintln!("{}", String::from_utf8_lossy(&build.stdout).trim());
+    eprintln!("binaries and images ready after {:.0?}", started.elapsed());
 
     let unique = format!(
         "{}{}",
@@ -244,6 +246,7 @@ fn compose_cluster_survives_a_killed_worker_and_matches_the_in_process_run() {
     // Two workers and the master (which waits until both are healthy).
     run(project.compose().args(["up", "-d", "--scale", "worker=2"]))
         .unwrap_or_else(|e| panic!("docker-compose up: {e}\n{}", project.logs()));
+    eprintln!("compose project up after {:.0?}", started.elapsed());
     let workers = project.container_ids("worker");
     assert_eq!(workers.len(), 2, "two worker replicas");
     let master = project.container_ids("master");
@@ -311,6 +314,7 @@ fn compose_cluster_survives_a_killed_worker_and_matches_the_in_process_run() {
     );
 
     // The same configuration in-process on the host.
+    eprintln!("cluster run finished after {:.0?}", started.elapsed());
     let host_out = scratch.0.join("host");
     run(Command::new(bin.join("master"))
         .args(["run", "--config"])
