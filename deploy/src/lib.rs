@@ -131,7 +131,7 @@ fn target_and_profile() -> Result<(PathBuf, String), DeployError> {
 
 /// The folder holding the `master`, `worker` and `worker-health` binaries of
 /// this build, built first (once per test process) by
-/// `cargo build -p master -p worker --bins` in the same target folder and
+/// `cargo build --workspace --bins --tests` in the same target folder and
 /// profile as the running test, so that the binaries match the tested code.
 pub fn binaries_dir() -> Result<PathBuf, DeployError> {
     static BUILT: OnceLock<Result<PathBuf, String>> = OnceLock::new();
@@ -139,7 +139,7 @@ pub fn binaries_dir() -> Result<PathBuf, DeployError> {
         .get_or_init(|| build_binaries().map_err(|e| e.to_string()))
         .clone()
         .map_err(|detail| DeployError::Command {
-            command: "cargo build -p master -p worker --bins".into(),
+            command: "cargo build --workspace --bins --tests".into(),
             detail,
         })
 }
@@ -150,7 +150,11 @@ fn build_binaries() -> Result<PathBuf, DeployError> {
     let mut cmd = Command::new(cargo);
     cmd.current_dir(repo_root())
         .env("CARGO_TARGET_DIR", &target)
-        .args(["build", "-p", "master", "-p", "worker", "--bins"]);
+        // `--workspace --tests` resolves features exactly as
+        // `cargo test --workspace` does, so that after it (CI) nothing is
+        // rebuilt; `-p master -p worker` alone would unify fewer features
+        // and recompile most of the workspace.
+        .args(["build", "--workspace", "--bins", "--tests"]);
     match profile.as_str() {
         "debug" => {}
         "release" => {
@@ -173,7 +177,7 @@ pub fn cluster_binaries(test: &str) -> Result<Option<PathBuf>, DeployError> {
     for name in ["master", "worker", "worker-health"] {
         if !dir.join(name).is_file() {
             let line = format!(
-                "SKIPPED {test}: `cargo build -p master -p worker --bins` made no `{name}` binary in {}",
+                "SKIPPED {test}: `cargo build --workspace --bins` made no `{name}` binary in {}",
                 dir.display()
             );
             println!("{line}");
