@@ -1,0 +1,160 @@
+//! The real `master` binary against real `worker` processes on loopback:
+//! `master run --workers a,b` writes result files byte-identical to the
+//! in-process run and to a one-worker run, also when one of two workers is
+//! SIGKILLed mid-run.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use integration::WorkerProc;
+
+const MASTER: &str = env!("CARGO_BIN_EXE_it-master");
+const WORKER: &str = env!("CARGO_BIN_EXE_it-worker");
+
+const CONFIG: &str = r#"
+name = "short"
+description = "a short ESN experiment for the cluster tests"
+
+[experiment.epoch]
+steps = 120
+epochs = 16
+
+[experiment.fitness]
+kind = "f_i"
+vickrey = true
+
+[experiment.controller]
+kind = "esn"
+n = 50
+
+[optimizer]
+kind = "cma"
+sigma0 = 0.05
+
+[run]
+budget = 3000
+seed = 11
+monitor_every = 500
+test_epochs = 30
+final_test_epochs = 60
+checkpoint_every = 5
+"#;
+
+const FILES: &[&str] = &[
+    "config.toml",
+    "generations.csv",
+    "monitor.csv",
+    "champion.json",
+];
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("it-master-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn files(out: &Path) -> Vec<Vec<u8>> {
+    FILES
+        .iter()
+        .map(|f| {
+            std::fs::read(out.join("short/run-0").join(f)).unwrap_or_else(|e| panic!("{f}: {e}"))
+        })
+        .collect()
+}
+
+fn master(cfg: &Path, out: &Path, workers: &[String]) -> Command {
+    let mut c = Command::new(MASTER);
+    c.args([
+        "run",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .env("RUST_LOG", "error");
+    if !workers.is_empty() {
+        c.args(["--workers", &workers.join(","), "--worker-wait", "20"]);
+    }
+    c
+}
+
+fn assert_same(a: &[Vec<u8>], b: &[Vec<u8>], what: &str) {
+    for (name, (x, y)) in FILES.iter().zip(a.iter().zip(b)) {
+        assert!(x == y, "{name} differs: {what}");
+    }
+}
+
+#[test]
+fn master_binary_gives_identical_files_in_process_and_on_one_or_two_workers() {
+    let root = scratch("identity");
+    let cfg = root.join("short.toml");
+    std::fs::write(&cfg, CONFIG).unwrap();
+
+    let local = root.join("local");
+    let st = master(&cfg, &local, &[]).status().unwrap();
+    assert!(st.success());
+    let reference = files(&local);
+
+    let w1 = WorkerProc::start(Path::new(WORKER), &["--threads", "1"]);
+    let w2 = WorkerProc::start(Path::new(WORKER), &["--threads", "1"]);
+    let two = root.join("two");
+    let out = master(&cfg, &two, &[w1.name(), w2.name()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains(&w1.name()) && stdout.contains(&w2.name()),
+        "per-worker counters printed:\n{stdout}"
+    );
+    assert_same(&reference, &files(&two), "two workers against in-process");
+
+    let one = root.join("one");
+    let st = master(&cfg, &one, &[w1.name()]).status().unwrap();
+    assert!(st.success());
+    assert_same(&reference, &files(&one), "one worker against in-process");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn master_binary_survives_a_killed_worker_with_identical_files() {
+    let root = scratch("kill");
+    let cfg = root.join("short.toml");
+    std::fs::write(&cfg, CONFIG.replace("budget = 3000", "budget = 6000")).unwrap();
+    let local = root.join("local");
+    assert!(master(&cfg, &local, &[]).status().unwrap().success());
+    let reference = files(&local);
+
+    let w1 = WorkerProc::start(Path::new(WORKER), &["--threads", "1"]);
+    let w2 = WorkerProc::start(Path::new(WORKER), &["--threads", "1"]);
+    let out = root.join("cluster");
+    let mut child = master(&cfg, &out, &[w1.name(), w2.name()]).spawn().unwrap();
+    let gens = out.join("short/run-0/generations.csv");
+    let start = Instant::now();
+    while std::fs::read_to_string(&gens)
+        .map(|s| s.lines().count())
+        .unwrap_or(0)
+        < 6
+    {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the run did not start"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    w2.signal("KILL");
+    let st = child.wait().unwrap();
+    assert!(st.success(), "the run completes on the surviving worker");
+    assert_same(
+        &reference,
+        &files(&out),
+        "after SIGKILL of one of two workers",
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
