@@ -402,7 +402,13 @@ where
                 .margin(12)
                 .x_label_area_size(36)
                 .y_label_area_size(60)
-                .build_cartesian_2d(0f64..max_evals, (lo.max(1e-9) * 0.8..hi * 1.25).log_scale())
+                .build_cartesian_2d(
+                    0f64..max_evals,
+                    // Whole decades, so that the log axis always has labels.
+                    (10f64.powf(lo.max(1e-9).log10().floor())
+                        ..10f64.powf(hi.max(1e-9).log10().ceil() + 1e-9))
+                        .log_scale(),
+                )
                 .map_err(e)?;
             chart
                 .configure_mesh()
