@@ -99,14 +99,9 @@ impl Csv {
         Ok(())
     }
 
-    /// Bytes written so far (what a checkpoint records).
-    pub fn len(&self) -> u64 {
+    /// Bytes in the file so far, header included (what a checkpoint records).
+    pub fn bytes_written(&self) -> u64 {
         self.len
-    }
-
-    /// Whether only the header was written.
-    pub fn is_empty(&self) -> bool {
-        false
     }
 
     /// Flush to the OS and disk (before a checkpoint is written).
@@ -136,7 +131,7 @@ mod tests {
         let p = dir.join("a.csv");
         let mut c = Csv::open(&p, &["x", "y"], None).unwrap();
         c.row(&["1".into(), "2".into()]).unwrap();
-        let mark = c.len();
+        let mark = c.bytes_written();
         c.row(&["3".into(), "4".into()]).unwrap();
         c.sync().unwrap();
         drop(c);

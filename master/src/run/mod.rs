@@ -374,9 +374,9 @@ fn save_checkpoint(
     gens.sync()?;
     mons.sync()?;
     timing.sync()?;
-    st.generations_len = gens.len();
-    st.monitor_len = mons.len();
-    st.timing_len = timing.len();
+    st.generations_len = gens.bytes_written();
+    st.monitor_len = mons.bytes_written();
+    st.timing_len = timing.bytes_written();
     let json = serde_json::to_vec(st).map_err(|e| RunError::Checkpoint {
         path: path.to_path_buf(),
         message: e.to_string(),
