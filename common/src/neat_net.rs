@@ -12,7 +12,13 @@
 //! comes after its target in that order, so reading the array in place gives
 //! exactly those semantics.
 //!
-//! Hidden and output nodes use NEAT's steepened sigmoid `1/(1 + e^(-4.9 z))`.
+//! Hidden and output nodes use NEAT's steepened sigmoid `1/(1 + e^(-4.9 z))`,
+//! computed as `0.5 + 0.5 * tanh(2.45 z)` (the same function) with the
+//! project's own [`crate::controller::tanh::tanh`]: pure `f32` arithmetic in a
+//! fixed order, no `libm` call, so the result does not depend on the C
+//! library or on which of its code paths (FMA or not) the CPU selects, and
+//! the lane kernels compute bitwise the same values. Its absolute error
+//! against the exact sigmoid is below [`SIGMOID_MAX_ABS_ERROR`] (tested).
 //! The `i`-th input node in ascending id order reads input `i`; outputs are
 //! likewise taken in ascending id order. A bias node reads 1.
 
@@ -120,10 +126,15 @@ pub struct NeatNetwork {
     hidden: usize,
 }
 
-/// NEAT's steepened sigmoid.
-#[inline]
+/// Tested bound on `|steepened_sigmoid(z) - 1/(1 + e^(-4.9 z))|`.
+pub const SIGMOID_MAX_ABS_ERROR: f64 = 4e-7;
+
+/// NEAT's steepened sigmoid `1/(1 + e^(-4.9 z))`, as
+/// `0.5 + 0.5 * tanh(2.45 z)` in this order of `f32` operations (each
+/// rounded separately).
+#[inline(always)]
 pub fn steepened_sigmoid(z: f32) -> f32 {
-    1.0 / (1.0 + (-4.9 * z).exp())
+    0.5 + 0.5 * crate::controller::tanh::tanh(2.45 * z)
 }
 
 impl NeatNetwork {
@@ -367,6 +378,22 @@ impl NeatNetwork {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn steepened_sigmoid_is_the_exact_sigmoid_within_its_bound() {
+        let mut worst = 0.0f64;
+        for i in -400_000..=400_000 {
+            let z = i as f32 * 1e-5 * 4.0; // [-4, 4] in steps of 4e-5
+            let exact = 1.0 / (1.0 + (-4.9 * f64::from(z)).exp());
+            let got = f64::from(steepened_sigmoid(z));
+            worst = worst.max((got - exact).abs());
+            assert!((0.0..=1.0).contains(&got), "{z}: {got}");
+        }
+        assert!(worst < SIGMOID_MAX_ABS_ERROR, "worst error {worst}");
+        assert_eq!(steepened_sigmoid(0.0), 0.5);
+        assert_eq!(steepened_sigmoid(100.0), 1.0);
+        assert_eq!(steepened_sigmoid(-100.0), 0.0);
+    }
 
     fn node(id: u32, kind: NeatNodeKind) -> NeatNode {
         NeatNode { id, kind }
