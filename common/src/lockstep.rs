@@ -31,15 +31,15 @@ use crate::controller::mlp::MlpSpec;
 use crate::controller::neat::NeatController;
 use crate::controller::tanh::tanh;
 use crate::controller::{
-    build, dense_f32, Controller, ControllerContext, ControllerError, ControllerSpec, N_SENSORS,
-    N_WHEELS,
+    build, dense_f32, ControllerContext, ControllerError, ControllerSpec, N_SENSORS, N_WHEELS,
 };
 use crate::epoch::{EpochOutcome, PreparedEpoch};
 use crate::eval::GenomeEval;
 use crate::fitness::mean_fitness;
 use crate::genome::Genome;
-use crate::robot::{command, start_pose, step, Pose, StepOutcome};
-use crate::sensors::read;
+use crate::neat_net::steepened_sigmoid;
+use crate::robot::{command, start_pose, step_sc, Pose, StepOutcome};
+use crate::sensors::read_fast;
 use crate::spec::ExperimentSpec;
 
 /// Epochs run side by side (the paper's `K = 16`).
@@ -62,6 +62,11 @@ pub trait LaneController {
         live: &[bool; LANES],
         wheels: &mut [Lanes; N_WHEELS],
     );
+    /// The instruction set the epoch loop around this controller is
+    /// compiled for (results do not depend on it).
+    fn isa(&self) -> Isa {
+        Isa::detect()
+    }
 }
 
 /// Which instruction set the kernels use (results are the same for all).
@@ -129,6 +134,16 @@ fn axpy(acc: &mut Lanes, w: f32, x: &Lanes) {
     }
 }
 
+/// [`axpy`] for each of [`ROWS`] accumulators, written out (constant
+/// indices, so the accumulators stay in registers).
+#[inline(always)]
+fn axpy_rows(acc: &mut [Lanes; ROWS], w: &[f32; ROWS], x: [&Lanes; ROWS]) {
+    macro_rules! rows {
+        ($($r:literal)*) => { $( axpy(&mut acc[$r], w[$r], x[$r]); )* };
+    }
+    rows!(0 1 2 3 4 5 6 7);
+}
+
 /// `tanh` of every lane.
 #[inline(always)]
 fn tanh_lanes(a: &Lanes) -> Lanes {
@@ -139,17 +154,39 @@ fn tanh_lanes(a: &Lanes) -> Lanes {
     out
 }
 
-/// The run-wide, genome-independent part of a lane ESN: `W` in CSR (each
-/// row's non-zeros in ascending column order, `f32` rounding of the
-/// canonical values), `W_in` row-major. Built once per batch.
+/// Reservoir rows updated together (independent accumulators, so that the
+/// additions of one row need not wait for each other's latency).
+const ROWS: usize = 8;
+
+/// A group of [`ROWS`] reservoir rows, interleaved: entry `e` of every row
+/// side by side, rows shorter than the group's longest padded with `0 *
+/// x[0]`. A padding term adds `±0` to an accumulator that cannot be `-0`
+/// (it starts at `+0` and a round-to-nearest sum is `-0` only when both
+/// terms are), so it changes no bit: the arithmetic per row is the
+/// reference's.
+#[derive(Debug, Clone, PartialEq)]
+struct RowGroup {
+    /// Reservoir row of each slot; `u32::MAX` for an unused slot.
+    rows: [u32; ROWS],
+    /// `W_in` of the rows, input-major.
+    w_in: [[f32; ROWS]; N_SENSORS],
+    /// Entries `start..end` of `cols` / `vals`.
+    start: u32,
+    end: u32,
+}
+
+/// The run-wide, genome-independent part of a lane ESN: `W` and `W_in` in
+/// groups of [`ROWS`] rows (rows sorted by their number of non-zeros so that
+/// a group's rows have nearly the same length; each row's non-zeros in
+/// ascending column order, `f32` rounding of the canonical values). Built
+/// once per batch.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EsnTables {
     n: usize,
     direct_links: bool,
-    row_ptr: Vec<u32>,
-    cols: Vec<u32>,
-    vals: Vec<f32>,
-    w_in: Vec<[f32; N_SENSORS]>,
+    groups: Vec<RowGroup>,
+    cols: Vec<[u32; ROWS]>,
+    vals: Vec<[f32; ROWS]>,
 }
 
 impl EsnTables {
@@ -158,26 +195,49 @@ impl EsnTables {
         spec.validate()?;
         reservoir.validate(spec)?;
         let n = spec.n;
-        let mut row_ptr = vec![0u32; n + 1];
-        for &(i, _, _) in &reservoir.w {
-            row_ptr[i as usize + 1] += 1;
-        }
-        for i in 0..n {
-            row_ptr[i + 1] += row_ptr[i];
-        }
         // Entries are validated strictly sorted by (row, column).
-        let cols = reservoir.w.iter().map(|e| e.1).collect();
-        let vals = reservoir.w.iter().map(|e| e.2 as f32).collect();
-        let w_in = (0..n)
-            .map(|i| std::array::from_fn(|k| reservoir.w_in[i * N_SENSORS + k] as f32))
-            .collect();
+        let mut by_row: Vec<Vec<(u32, f32)>> = vec![Vec::new(); n];
+        for &(i, j, v) in &reservoir.w {
+            by_row[i as usize].push((j, v as f32));
+        }
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by_key(|&i| (std::cmp::Reverse(by_row[i].len()), i));
+        let (mut groups, mut cols, mut vals) = (Vec::new(), Vec::new(), Vec::new());
+        for chunk in order.chunks(ROWS) {
+            let mut rows = [u32::MAX; ROWS];
+            let mut w_in = [[0.0f32; ROWS]; N_SENSORS];
+            for (r, &i) in chunk.iter().enumerate() {
+                rows[r] = i as u32;
+                for (k, w) in w_in.iter_mut().enumerate() {
+                    w[r] = reservoir.w_in[i * N_SENSORS + k] as f32;
+                }
+            }
+            let len = chunk.iter().map(|&i| by_row[i].len()).max().unwrap_or(0);
+            let start = cols.len() as u32;
+            for e in 0..len {
+                let mut c = [0u32; ROWS];
+                let mut v = [0.0f32; ROWS];
+                for (r, &i) in chunk.iter().enumerate() {
+                    if let Some(&(j, w)) = by_row[i].get(e) {
+                        (c[r], v[r]) = (j, w);
+                    }
+                }
+                cols.push(c);
+                vals.push(v);
+            }
+            groups.push(RowGroup {
+                rows,
+                w_in,
+                start,
+                end: cols.len() as u32,
+            });
+        }
         Ok(Self {
             n,
             direct_links: spec.direct_links,
-            row_ptr,
+            groups,
             cols,
             vals,
-            w_in,
         })
     }
 }
@@ -233,16 +293,21 @@ impl<'a> EsnLanes<'a> {
     fn step_body(&mut self, sensors: &[Lanes; N_SENSORS], wheels: &mut [Lanes; N_WHEELS]) {
         let t = self.t;
         let n = t.n;
-        for (i, out) in self.next.iter_mut().enumerate() {
-            let mut acc = [0.0f32; LANES];
-            for (w, s) in t.w_in[i].iter().zip(sensors) {
-                axpy(&mut acc, *w, s);
+        for g in &t.groups {
+            let mut acc = [[0.0f32; LANES]; ROWS];
+            for (w, s) in g.w_in.iter().zip(sensors) {
+                axpy_rows(&mut acc, w, [s; ROWS]);
             }
-            let (lo, hi) = (t.row_ptr[i] as usize, t.row_ptr[i + 1] as usize);
-            for (&j, &v) in t.cols[lo..hi].iter().zip(&t.vals[lo..hi]) {
-                axpy(&mut acc, v, &self.x[j as usize]);
+            let (lo, hi) = (g.start as usize, g.end as usize);
+            for (c, v) in t.cols[lo..hi].iter().zip(&t.vals[lo..hi]) {
+                let xs: [&Lanes; ROWS] = std::array::from_fn(|r| &self.x[c[r] as usize]);
+                axpy_rows(&mut acc, v, xs);
             }
-            *out = tanh_lanes(&acc);
+            for (&row, a) in g.rows.iter().zip(&acc) {
+                if let Some(out) = self.next.get_mut(row as usize) {
+                    *out = tanh_lanes(a);
+                }
+            }
         }
         std::mem::swap(&mut self.x, &mut self.next);
         for (o, (wheel, w_out)) in wheels
@@ -250,9 +315,16 @@ impl<'a> EsnLanes<'a> {
             .zip(self.w_out.chunks_exact(n))
             .enumerate()
         {
+            // `p[j % 8] += w_j x_j` in `j` order, eight at a time.
             let mut p = [[0.0f32; LANES]; 8];
-            for (j, (w, x)) in w_out.iter().zip(&self.x).enumerate() {
-                axpy(&mut p[j % 8], *w, x);
+            let (w_main, w_rest) = w_out.split_at(n - n % 8);
+            let (x_main, x_rest) = self.x.split_at(n - n % 8);
+            for (w, x) in w_main.chunks_exact(8).zip(x_main.chunks_exact(8)) {
+                let w: &[f32; 8] = w.try_into().expect("chunks of 8");
+                axpy_rows(&mut p, w, std::array::from_fn(|r| &x[r]));
+            }
+            for (j, (w, x)) in w_rest.iter().zip(x_rest).enumerate() {
+                axpy(&mut p[j], *w, x);
             }
             let mut acc = [0.0f32; LANES];
             for l in 0..LANES {
@@ -285,6 +357,10 @@ impl LaneController for EsnLanes<'_> {
     ) {
         let isa = self.isa;
         dispatch!(isa, || self.step_body(sensors, wheels));
+    }
+
+    fn isa(&self) -> Isa {
+        self.isa
     }
 }
 
@@ -373,45 +449,97 @@ impl LaneController for MlpLanes {
         let isa = self.isa;
         dispatch!(isa, || self.step_body(sensors, wheels));
     }
+
+    fn isa(&self) -> Isa {
+        self.isa
+    }
 }
 
-/// Any scalar [`Controller`], one copy per lane, stepped one live lane at a
-/// time (frozen lanes are skipped). Used for NEAT networks.
+/// [`steepened_sigmoid`] of every lane.
+#[inline(always)]
+fn sigmoid_lanes(a: &Lanes) -> Lanes {
+    let mut out = [0.0f32; LANES];
+    for l in 0..LANES {
+        out[l] = steepened_sigmoid(a[l]);
+    }
+    out
+}
+
+/// A NEAT network over [`LANES`] epochs: same arithmetic per lane as
+/// [`NeatController`] (node values `[node][lane]`, each link one
+/// broadcast multiply-add over the lanes, in the scalar order).
 #[derive(Debug, Clone)]
-pub struct ScalarLanes<C> {
-    lanes: Vec<C>,
+pub struct NeatLanes {
+    inputs: Vec<u32>,
+    bias: Option<u32>,
+    outputs: Vec<u32>,
+    order: Vec<u32>,
+    incoming: Vec<u32>,
+    sources: Vec<u32>,
+    weights: Vec<f32>,
+    values: Vec<Lanes>,
+    isa: Isa,
 }
 
-impl<C: Controller + Clone> ScalarLanes<C> {
-    /// [`LANES`] copies of `controller`.
-    pub fn new(controller: C) -> Self {
+impl NeatLanes {
+    /// The lane form of `controller`'s network.
+    pub fn new(controller: &NeatController, isa: Isa) -> Self {
+        let p = controller.network().plan();
         Self {
-            lanes: vec![controller; LANES],
+            inputs: p.inputs.to_vec(),
+            bias: p.bias,
+            outputs: p.outputs.to_vec(),
+            order: p.order.to_vec(),
+            incoming: p.incoming.to_vec(),
+            sources: p.sources.to_vec(),
+            weights: p.weights.to_vec(),
+            values: vec![[0.0; LANES]; p.nodes],
+            isa,
+        }
+    }
+
+    #[inline(always)]
+    fn step_body(&mut self, sensors: &[Lanes; N_SENSORS], wheels: &mut [Lanes; N_WHEELS]) {
+        for (&node, s) in self.inputs.iter().zip(sensors) {
+            self.values[node as usize] = *s;
+        }
+        if let Some(b) = self.bias {
+            self.values[b as usize] = [1.0; LANES];
+        }
+        for (k, &node) in self.order.iter().enumerate() {
+            let (lo, hi) = (self.incoming[k] as usize, self.incoming[k + 1] as usize);
+            let mut z = [0.0f32; LANES];
+            for (&src, &w) in self.sources[lo..hi].iter().zip(&self.weights[lo..hi]) {
+                axpy(&mut z, w, &self.values[src as usize]);
+            }
+            self.values[node as usize] = sigmoid_lanes(&z);
+        }
+        for (wheel, &node) in wheels.iter_mut().zip(&self.outputs) {
+            let y = &self.values[node as usize];
+            for l in 0..LANES {
+                wheel[l] = 2.0 * y[l] - 1.0;
+            }
         }
     }
 }
 
-impl<C: Controller> LaneController for ScalarLanes<C> {
+impl LaneController for NeatLanes {
     fn reset(&mut self) {
-        self.lanes.iter_mut().for_each(|c| c.reset());
+        self.values.iter_mut().for_each(|v| *v = [0.0; LANES]);
     }
 
     fn step(
         &mut self,
         sensors: &[Lanes; N_SENSORS],
-        live: &[bool; LANES],
+        _live: &[bool; LANES],
         wheels: &mut [Lanes; N_WHEELS],
     ) {
-        for (l, c) in self.lanes.iter_mut().enumerate() {
-            if !live[l] {
-                continue;
-            }
-            let s: [f32; N_SENSORS] = std::array::from_fn(|k| sensors[k][l]);
-            let mut w = [0.0f32; N_WHEELS];
-            c.step(&s, &mut w);
-            wheels[0][l] = w[0];
-            wheels[1][l] = w[1];
-        }
+        let isa = self.isa;
+        dispatch!(isa, || self.step_body(sensors, wheels));
+    }
+
+    fn isa(&self) -> Isa {
+        self.isa
     }
 }
 
@@ -438,8 +566,8 @@ impl LaneContext {
     }
 }
 
-/// The lane controller of `genome`: the vector kernels for the ESN and the
-/// MLP, [`ScalarLanes`] for NEAT. Validates the genome as
+/// The lane controller of `genome`: the vector kernels of the ESN, the MLP
+/// and NEAT networks. Validates the genome as
 /// [`crate::controller::build`] does (same errors).
 pub fn build_lanes<'a>(
     spec: &ControllerSpec,
@@ -455,7 +583,10 @@ pub fn build_lanes<'a>(
         (ControllerSpec::Mlp(m), _, Genome::Dense(g)) => Ok(Box::new(MlpLanes::new(m, g, isa)?)),
         (ControllerSpec::Neat(n), _, Genome::Neat(desc)) => {
             ctx.validate(spec)?;
-            Ok(Box::new(ScalarLanes::new(NeatController::new(n, desc)?)))
+            Ok(Box::new(NeatLanes::new(
+                &NeatController::new(n, desc)?,
+                isa,
+            )))
         }
         // Every mismatch: `build` names the error.
         _ => match build(spec, ctx, genome) {
@@ -472,6 +603,8 @@ pub fn build_lanes<'a>(
 #[derive(Debug, Clone, Copy)]
 struct LaneState {
     pose: Pose,
+    /// `pose.theta.sin_cos()`, carried over from the step that set it.
+    sc: (f64, f64),
     min_t: f64,
     min_z: f64,
     sum_t: f64,
@@ -492,6 +625,19 @@ pub fn run_lanes(
     epochs: &[PreparedEpoch],
     controller: &mut dyn LaneController,
 ) -> (Vec<EpochOutcome>, u64) {
+    let isa = controller.isa();
+    let mut result = None;
+    dispatch!(isa, || result =
+        Some(run_lanes_body(spec, epochs, controller)));
+    result.expect("the dispatched body ran")
+}
+
+#[inline(always)]
+fn run_lanes_body(
+    spec: &ExperimentSpec,
+    epochs: &[PreparedEpoch],
+    controller: &mut dyn LaneController,
+) -> (Vec<EpochOutcome>, u64) {
     assert!(epochs.len() <= LANES, "at most {LANES} epochs per group");
     let robot = &spec.robot;
     let (radius, range) = (robot.radius, spec.sensors.range);
@@ -500,14 +646,18 @@ pub fn run_lanes(
     controller.reset();
     let mut st: Vec<LaneState> = epochs
         .iter()
-        .map(|e| LaneState {
-            pose: start_pose(&e.maze, e.noise.start),
-            min_t: f64::INFINITY,
-            min_z: f64::INFINITY,
-            sum_t: 0.0,
-            reached_at: None,
-            entered_other: false,
-            collided_at: None,
+        .map(|e| {
+            let pose = start_pose(&e.maze, e.noise.start);
+            LaneState {
+                pose,
+                sc: pose.theta.sin_cos(),
+                min_t: f64::INFINITY,
+                min_z: f64::INFINITY,
+                sum_t: 0.0,
+                reached_at: None,
+                entered_other: false,
+                collided_at: None,
+            }
         })
         .collect();
     let mut live = [false; LANES];
@@ -523,9 +673,10 @@ pub fn run_lanes(
         if n_live > 0 {
             for (l, (s, e)) in st.iter().zip(epochs).enumerate() {
                 if live[l] {
-                    read(
+                    read_fast(
                         &e.maze,
                         &s.pose,
+                        s.sc,
                         radius,
                         range,
                         &e.noise.sensor[i],
@@ -543,9 +694,12 @@ pub fn run_lanes(
                 }
                 simulated += 1;
                 let cmd = [command(wheels[0][l]), command(wheels[1][l])];
-                match step(&e.maze, robot, s.pose, cmd, e.noise.motor[i]) {
-                    StepOutcome::Moved(p) => s.pose = p,
-                    StepOutcome::Collided | StepOutcome::LeftMaze => {
+                match step_sc(&e.maze, robot, s.pose, s.sc, cmd, e.noise.motor[i]) {
+                    (StepOutcome::Moved(p), sc) => {
+                        s.pose = p;
+                        s.sc = sc.unwrap_or_else(|| p.theta.sin_cos());
+                    }
+                    (StepOutcome::Collided | StepOutcome::LeftMaze, _) => {
                         s.collided_at = Some(t);
                         live[l] = false;
                         n_live -= 1;

@@ -29,7 +29,7 @@ impl Segment {
 }
 
 /// An axis-aligned rectangle `[x0, x1] × [y0, y1]`, metres, bounds included.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Rect {
     pub x0: f64,
     pub x1: f64,
@@ -209,6 +209,7 @@ impl Maze {
     /// reach and a step's sweep; larger queries fall back to a full scan).
     pub fn build_grid(&mut self, margin: f64) {
         self.grid = WallGrid::new(
+            &self.walls,
             &self.wall_boxes,
             -margin,
             self.x_end + margin,
@@ -227,6 +228,18 @@ impl Maze {
         }
     }
 
+    /// The walls that may meet the x-range `[x0, x1]` (a superset, as
+    /// [`Self::candidates`]), split by orientation for the vectorised ray
+    /// caster; `None` when no grid was built.
+    #[inline]
+    pub fn axis_walls(&self, x0: f64, x1: f64) -> Option<&AxisWalls> {
+        let g = &self.grid;
+        match g.cell(x0, x1) {
+            Some(c) => g.axis.get(c),
+            None => g.all.as_ref(),
+        }
+    }
+
     /// Bounding box of all walls, m.
     pub fn bounds(&self) -> Rect {
         Rect {
@@ -235,6 +248,35 @@ impl Maze {
             y0: -self.branch_length,
             y1: self.width,
         }
+    }
+}
+
+/// A set of walls split by orientation, each with its bounding box: what
+/// [`crate::sensors::read_fast`] casts its rays on.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct AxisWalls {
+    /// Horizontal walls (`a.y == b.y`): their `y`, m, and box.
+    pub h: Vec<(f64, Rect)>,
+    /// Vertical walls (`a.x == b.x`, `a.y != b.y`): their `x`, m, and box.
+    pub v: Vec<(f64, Rect)>,
+    /// Whether some wall of the set is neither.
+    pub other: bool,
+}
+
+impl AxisWalls {
+    fn of(walls: &[Segment], boxes: &[Rect], idx: impl Iterator<Item = usize>) -> Self {
+        let mut out = Self::default();
+        for i in idx {
+            let (w, b) = (&walls[i], boxes[i]);
+            if w.a[1] == w.b[1] {
+                out.h.push((w.a[1], b));
+            } else if w.a[0] == w.b[0] {
+                out.v.push((w.a[0], b));
+            } else {
+                out.other = true;
+            }
+        }
+        out
     }
 }
 
@@ -247,10 +289,14 @@ pub struct WallGrid {
     /// (start, end) into `idx` for each cell.
     cells: Vec<(u32, u32)>,
     idx: Vec<u16>,
+    /// Each cell's walls by orientation.
+    axis: Vec<AxisWalls>,
+    /// Every wall by orientation (queries the grid does not cover).
+    all: Option<AxisWalls>,
 }
 
 impl WallGrid {
-    fn new(boxes: &[Rect], x0: f64, x1: f64, cell: f64, margin: f64) -> Self {
+    fn new(walls: &[Segment], boxes: &[Rect], x0: f64, x1: f64, cell: f64, margin: f64) -> Self {
         if !(cell > 0.0 && margin >= 0.0 && x1 > x0) || boxes.len() > u16::MAX as usize {
             return Self::default();
         }
@@ -268,12 +314,21 @@ impl WallGrid {
             }
             cells.push((start, idx.len() as u32));
         }
+        let axis = cells
+            .iter()
+            .map(|&(s, e)| {
+                let list = &idx[s as usize..e as usize];
+                AxisWalls::of(walls, boxes, list.iter().map(|&i| usize::from(i)))
+            })
+            .collect();
         Self {
             x0,
             cell,
             margin,
             cells,
             idx,
+            axis,
+            all: Some(AxisWalls::of(walls, boxes, 0..walls.len())),
         }
     }
 
@@ -281,6 +336,15 @@ impl WallGrid {
     /// with its margin covers the whole range.
     #[inline]
     fn lookup(&self, a: f64, b: f64) -> Option<&[u16]> {
+        let c = self.cell(a, b)?;
+        let (s, e) = self.cells[c];
+        Some(&self.idx[s as usize..e as usize])
+    }
+
+    /// The cell holding the middle of `[a, b]`, if that cell with its margin
+    /// covers the whole range.
+    #[inline]
+    fn cell(&self, a: f64, b: f64) -> Option<usize> {
         if self.cells.is_empty() {
             return None;
         }
@@ -294,8 +358,7 @@ impl WallGrid {
         if a < cx0 || b > cx1 {
             return None;
         }
-        let (s, e) = self.cells[c];
-        Some(&self.idx[s as usize..e as usize])
+        Some(c)
     }
 }
 

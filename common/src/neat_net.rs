@@ -105,6 +105,19 @@ pub enum NetError {
     TooManyBias(usize),
 }
 
+/// A compiled network's tables, borrowed (see [`NeatNetwork::plan`]).
+#[derive(Debug, Clone, Copy)]
+pub struct NeatPlan<'a> {
+    pub inputs: &'a [u32],
+    pub bias: Option<u32>,
+    pub outputs: &'a [u32],
+    pub order: &'a [u32],
+    pub incoming: &'a [u32],
+    pub sources: &'a [u32],
+    pub weights: &'a [f32],
+    pub nodes: usize,
+}
+
 /// A validated, compiled NEAT network with its activation state.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NeatNetwork {
@@ -361,6 +374,26 @@ impl NeatNetwork {
         }
         for (o, &node) in outputs.iter_mut().zip(&self.outputs) {
             *o = self.values[node as usize];
+        }
+    }
+
+    /// The compiled form, for the lane kernels: (dense index of each
+    /// input, of the bias node, of each output; the non-input nodes in
+    /// update order; `incoming[k]..incoming[k+1]` indexing `sources` and
+    /// `weights` for `order[k]`; the number of nodes). [`Self::step`] is
+    /// exactly: inputs and bias written, then each node of `order` set to
+    /// [`steepened_sigmoid`] of `Σ weights[j] * values[sources[j]]` summed
+    /// from `0.0` in `j` order.
+    pub fn plan(&self) -> NeatPlan<'_> {
+        NeatPlan {
+            inputs: &self.inputs,
+            bias: self.bias,
+            outputs: &self.outputs,
+            order: &self.order,
+            incoming: &self.incoming,
+            sources: &self.sources,
+            weights: &self.weights,
+            nodes: self.values.len(),
         }
     }
 

@@ -60,10 +60,28 @@ pub enum Path {
 /// `v_left`, `v_right` (m/s) on an axle of `axle` m: the new pose and the
 /// path of the centre.
 pub fn advance(pose: Pose, v_left: f64, v_right: f64, axle: f64, dt: f64) -> (Pose, Path) {
+    let (next, path, _) = advance_sc(pose, pose.theta.sin_cos(), v_left, v_right, axle, dt);
+    (next, path)
+}
+
+/// [`advance`] given `sc0 = pose.theta.sin_cos()`, also returning
+/// `next.theta.sin_cos()` when it is known without another call (always,
+/// unless the heading was wrapped): the same values as [`advance`], bit for
+/// bit, with one `sin_cos` per step instead of three for callers that carry
+/// it over to the next step.
+#[inline]
+pub fn advance_sc(
+    pose: Pose,
+    sc0: (f64, f64),
+    v_left: f64,
+    v_right: f64,
+    axle: f64,
+    dt: f64,
+) -> (Pose, Path, Option<(f64, f64)>) {
     let v = 0.5 * (v_left + v_right);
     let dv = v_right - v_left;
     if dv.abs() < STRAIGHT_EPS {
-        let (s, c) = pose.theta.sin_cos();
+        let (s, c) = sc0;
         let next = Pose {
             x: pose.x + v * dt * c,
             y: pose.y + v * dt * s,
@@ -74,7 +92,7 @@ pub fn advance(pose: Pose, v_left: f64, v_right: f64, axle: f64, dt: f64) -> (Po
         } else {
             Path::Line(Segment::new(pose.pos(), next.pos()))
         };
-        return (next, path);
+        return (next, path, Some(sc0));
     }
     let omega = dv / axle;
     let dtheta = omega * dt;
@@ -82,15 +100,18 @@ pub fn advance(pose: Pose, v_left: f64, v_right: f64, axle: f64, dt: f64) -> (Po
     // Signed radius of curvature; the centre of curvature is to the left
     // (positive r) or right (negative r) of the heading.
     let r = v / omega;
-    let (s0, c0) = pose.theta.sin_cos();
+    let (s0, c0) = sc0;
     let (s1, c1) = theta1.sin_cos();
     let next = Pose {
         x: pose.x + r * (s1 - s0),
         y: pose.y - r * (c1 - c0),
         theta: wrap_angle(theta1),
     };
+    // `sin_cos` is a function of its argument: unwrapped, the next step's is
+    // this one.
+    let sc1 = (next.theta == theta1).then_some((s1, c1));
     if r == 0.0 {
-        return (next, Path::Still);
+        return (next, Path::Still, sc1);
     }
     let c = [pose.x - r * s0, pose.y + r * c0];
     // The robot's centre seen from the centre of curvature: direction
@@ -106,7 +127,7 @@ pub fn advance(pose: Pose, v_left: f64, v_right: f64, axle: f64, dt: f64) -> (Po
         [k * s0, -k * c0],
         [k * s1, -k * c1],
     ));
-    (next, path)
+    (next, path, sc1)
 }
 
 /// Distance between the centre's path and a wall.
@@ -198,15 +219,30 @@ pub fn step(
     wheels: [f64; 2],
     motor: [f64; 2],
 ) -> StepOutcome {
+    step_sc(maze, robot, pose, pose.theta.sin_cos(), wheels, motor).0
+}
+
+/// [`step`] given `sc = pose.theta.sin_cos()`, also returning the new
+/// heading's `sin_cos` when [`advance_sc`] knows it: bitwise the same
+/// outcome as [`step`].
+#[inline]
+pub fn step_sc(
+    maze: &Maze,
+    robot: &RobotSpec,
+    pose: Pose,
+    sc: (f64, f64),
+    wheels: [f64; 2],
+    motor: [f64; 2],
+) -> (StepOutcome, Option<(f64, f64)>) {
     let v_left = robot.v_max * wheels[0] * motor[0];
     let v_right = robot.v_max * wheels[1] * motor[1];
-    let (next, path) = advance(pose, v_left, v_right, robot.axle, robot.dt);
+    let (next, path, sc1) = advance_sc(pose, sc, v_left, v_right, robot.axle, robot.dt);
     if collides(maze, &path, pose.pos(), next.pos(), robot.radius) {
-        StepOutcome::Collided
+        (StepOutcome::Collided, None)
     } else if maze.beyond_east_end(next.pos()) {
-        StepOutcome::LeftMaze
+        (StepOutcome::LeftMaze, None)
     } else {
-        StepOutcome::Moved(next)
+        (StepOutcome::Moved(next), sc1)
     }
 }
 

@@ -10,6 +10,9 @@ use crate::robot::Pose;
 
 const DEG: f64 = std::f64::consts::PI / 180.0;
 
+/// Walls the reference's broad phase lists before it scans every wall.
+const NEAR_CAP: usize = 32;
+
 /// One ray: where it leaves the body and where it points, both relative to
 /// the heading, rad, counter-clockwise positive, with their unit vectors
 /// (`[cos, sin]`) in the robot's frame.
@@ -121,7 +124,7 @@ pub fn ray_distances(
         pose.y - reach,
         pose.y + reach,
     );
-    let mut near = [0usize; 32];
+    let mut near = [0usize; NEAR_CAP];
     let mut n_near = 0;
     let mut overflow = false;
     for i in maze.candidates(bx0, bx1) {
@@ -207,10 +210,173 @@ pub fn read(
     }
 }
 
+/// Bitwise the same readings as [`read`], computed faster: every wall of
+/// the robot's grid cell ([`Maze::axis_walls`], pre-split into horizontal
+/// and vertical walls) is tested against all eight rays at once (`[f64; 8]`
+/// per quantity, which the compiler turns into vector instructions),
+/// branch-free. Each ray's distance is the minimum, over the walls whose box
+/// meets the ray's box and that the ray hits within `range`, of exactly the
+/// expressions of the reference's axis-aligned path (same operations, same
+/// order, no FMA). The reference takes the same minimum over a subset of
+/// these walls (its broad phase only drops walls that cannot meet a ray's
+/// box), and a minimum does not depend on the order of the walls, so the
+/// readings are the reference's bit for bit (tested on random poses).
+///
+/// `sin_cos` is `pose.theta.sin_cos()`. Where the reference would take
+/// another branch (a ray direction with an exactly zero component, a wall
+/// that is not axis-aligned, a maze without its grid) this calls [`read`].
+#[inline(always)]
+pub fn read_fast(
+    maze: &Maze,
+    pose: &Pose,
+    sin_cos: (f64, f64),
+    radius: f64,
+    range: f64,
+    noise: &[f64; N_SENSORS],
+    out: &mut [f32; N_SENSORS],
+) {
+    const N: usize = N_SENSORS;
+    let reach = radius + range;
+    let walls = match maze.axis_walls(pose.x - reach, pose.x + reach) {
+        Some(w) if !w.other => w,
+        _ => return read(maze, pose, radius, range, noise, out),
+    };
+    let (sin, cos) = sin_cos;
+    let mut ox = [0.0f64; N];
+    let mut oy = [0.0f64; N];
+    let mut dx = [0.0f64; N];
+    let mut dy = [0.0f64; N];
+    for (k, ray) in RAYS.iter().enumerate() {
+        let (o, d) = ray_world_rot(pose, radius, ray, sin, cos);
+        (ox[k], oy[k], dx[k], dy[k]) = (o[0], o[1], d[0], d[1]);
+    }
+    if dx.iter().chain(&dy).any(|&v| v == 0.0) {
+        return read(maze, pose, radius, range, noise, out);
+    }
+    let mut rx0 = [0.0f64; N];
+    let mut rx1 = [0.0f64; N];
+    let mut ry0 = [0.0f64; N];
+    let mut ry1 = [0.0f64; N];
+    let mut ix = [0.0f64; N];
+    let mut iy = [0.0f64; N];
+    for k in 0..N {
+        let (ex, ey) = (ox[k] + range * dx[k], oy[k] + range * dy[k]);
+        (rx0[k], rx1[k]) = (ox[k].min(ex), ox[k].max(ex));
+        (ry0[k], ry1[k]) = (oy[k].min(ey), oy[k].max(ey));
+        (ix[k], iy[k]) = (1.0 / dx[k], 1.0 / dy[k]);
+    }
+    // The reference's broad phase, kept so that the sets of walls compared
+    // are the same even at the last ulp of the reach.
+    let (bx0, bx1, by0, by1) = (
+        pose.x - reach,
+        pose.x + reach,
+        pose.y - reach,
+        pose.y + reach,
+    );
+    let near = |b: &Rect| b.x0 <= bx1 && b.x1 >= bx0 && b.y0 <= by1 && b.y1 >= by0;
+    let n_near = walls
+        .h
+        .iter()
+        .chain(&walls.v)
+        .filter(|(_, b)| near(b))
+        .count();
+    if n_near > NEAR_CAP {
+        // The reference then scans every wall.
+        return read(maze, pose, radius, range, noise, out);
+    }
+    let mut best = [f64::INFINITY; N];
+    for (at, b) in &walls.h {
+        let near = near(b);
+        for k in 0..N {
+            let miss = (b.x0 > rx1[k]) | (b.x1 < rx0[k]) | (b.y0 > ry1[k]) | (b.y1 < ry0[k]);
+            let t = (at - oy[k]) * iy[k];
+            let x = ox[k] + t * dx[k];
+            let hit = near & !miss & (t >= 0.0) & (t <= range) & (x >= b.x0) & (x <= b.x1);
+            best[k] = if hit & (t < best[k]) { t } else { best[k] };
+        }
+    }
+    for (at, b) in &walls.v {
+        let near = near(b);
+        for k in 0..N {
+            let miss = (b.x0 > rx1[k]) | (b.x1 < rx0[k]) | (b.y0 > ry1[k]) | (b.y1 < ry0[k]);
+            let t = (at - ox[k]) * ix[k];
+            let y = oy[k] + t * dy[k];
+            let hit = near & !miss & (t >= 0.0) & (t <= range) & (y >= b.y0) & (y <= b.y1);
+            best[k] = if hit & (t < best[k]) { t } else { best[k] };
+        }
+    }
+    for k in 0..N {
+        let r = if best[k] <= range {
+            1.0 - best[k] / range
+        } else {
+            0.0
+        };
+        out[k] = (r + noise[k]).clamp(0.0, 1.0) as f32;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::spec::MazeSpec;
+
+    #[test]
+    fn read_fast_is_bitwise_read() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let spec = MazeSpec::default();
+        let (radius, range) = (0.0275f64, 0.05f64);
+        let mut mazes = vec![Maze::fixed(&spec)];
+        for _ in 0..6 {
+            mazes.push(Maze::new(
+                &spec,
+                rng.random_range(1.0..12.0),
+                rng.random_range(0.2..3.0),
+            ));
+        }
+        let (mut poses, mut with_hits) = (0, 0);
+        for mut m in mazes {
+            m.build_grid(radius + range.max(0.02));
+            let b = m.bounds();
+            for i in 0..40_000 {
+                // Mostly anywhere in the maze's box; every 8th pose heading
+                // exactly along an axis (the fallback).
+                let theta = if i % 8 == 0 {
+                    [0.0, std::f64::consts::FRAC_PI_2, -std::f64::consts::PI][i % 3]
+                } else {
+                    rng.random_range(-std::f64::consts::PI..std::f64::consts::PI)
+                };
+                let pose = Pose {
+                    x: rng.random_range(b.x0 - 0.05..b.x1 + 0.05),
+                    y: rng.random_range(b.y0 - 0.05..b.y1 + 0.05),
+                    theta,
+                };
+                let noise: [f64; N_SENSORS] = std::array::from_fn(|_| rng.random_range(-0.1..0.1));
+                let (mut want, mut got) = ([0f32; N_SENSORS], [9f32; N_SENSORS]);
+                read(&m, &pose, radius, range, &noise, &mut want);
+                read_fast(
+                    &m,
+                    &pose,
+                    pose.theta.sin_cos(),
+                    radius,
+                    range,
+                    &noise,
+                    &mut got,
+                );
+                let bits = |v: &[f32; N_SENSORS]| v.map(f32::to_bits);
+                assert_eq!(bits(&got), bits(&want), "{pose:?}");
+                poses += 1;
+                if ray_distances(&m, &pose, radius, range)
+                    .iter()
+                    .any(Option::is_some)
+                {
+                    with_hits += 1;
+                }
+            }
+        }
+        // The comparison covered many poses that see walls.
+        assert!(with_hits * 5 > poses, "{with_hits} of {poses}");
+    }
 
     #[test]
     fn ray_units_match_their_angles() {
