@@ -11,7 +11,7 @@ use crate::epoch::{run_epoch, EpochDesc, EpochError, EpochOutcome, PreparedEpoch
 use crate::experiment::Experiment;
 use crate::fitness::mean_fitness;
 use crate::genome::Genome;
-use crate::lockstep::{build_lanes, evaluate_lockstep, Isa, LaneContext};
+use crate::lockstep::{build_lanes, evaluate_lockstep, Isa};
 use crate::spec::ExperimentSpec;
 
 /// One genome's evaluation.
@@ -74,16 +74,14 @@ pub fn evaluate_prepared(
         return Ok(Vec::new());
     }
     // The fast path (bitwise the same outcomes as `evaluate_controller`, see
-    // `crate::lockstep`). A context error is reported on genome 0, as
-    // `build` would.
-    let lane_ctx = LaneContext::new(&spec.controller, exp.context())
-        .map_err(|source| EvalError::Genome { index: 0, source })?;
+    // `crate::lockstep`).
+    let lane_ctx = exp.lane_context();
     let isa = Isa::detect();
     let mut controllers = genomes
         .iter()
         .enumerate()
         .map(|(index, g)| {
-            build_lanes(&spec.controller, exp.context(), &lane_ctx, g, isa)
+            build_lanes(&spec.controller, exp.context(), lane_ctx, g, isa)
                 .map_err(|source| EvalError::Genome { index, source })
         })
         .collect::<Result<Vec<_>, _>>()?;

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::controller::ControllerContext;
 use crate::error::Error;
+use crate::lockstep::LaneContext;
 use crate::seeds::{derive, TAG_RESERVOIR};
 use crate::spec::ExperimentSpec;
 
@@ -20,6 +21,10 @@ use crate::spec::ExperimentSpec;
 pub struct Experiment {
     spec: ExperimentSpec,
     context: ControllerContext,
+    /// The context laid out for the lane kernels, built once (a function of
+    /// the two fields above).
+    #[serde(skip)]
+    lanes: LaneContext,
 }
 
 /// The unvalidated wire/file form of an [`Experiment`].
@@ -43,14 +48,23 @@ impl Experiment {
         spec.validate()?;
         let seed = derive(run_seed, TAG_RESERVOIR, 0, 0);
         let context = ControllerContext::generate(&spec.controller, seed)?;
-        Ok(Self { spec, context })
+        Self::with_lanes(spec, context)
+    }
+
+    fn with_lanes(spec: ExperimentSpec, context: ControllerContext) -> Result<Self, Error> {
+        let lanes = LaneContext::new(&spec.controller, &context)?;
+        Ok(Self {
+            spec,
+            context,
+            lanes,
+        })
     }
 
     /// Worker side: validate the spec, the context, and that they match.
     pub fn from_parts(spec: ExperimentSpec, context: ControllerContext) -> Result<Self, Error> {
         spec.validate()?;
         context.validate(&spec.controller)?;
-        Ok(Self { spec, context })
+        Self::with_lanes(spec, context)
     }
 
     /// The specification.
@@ -61,6 +75,12 @@ impl Experiment {
     /// The controller context (the ESN reservoir, or nothing).
     pub fn context(&self) -> &ControllerContext {
         &self.context
+    }
+
+    /// The controller context laid out for [`crate::lockstep`] (built once,
+    /// with the experiment).
+    pub fn lane_context(&self) -> &LaneContext {
+        &self.lanes
     }
 
     /// Back to the parts (e.g. to send them).

@@ -176,15 +176,14 @@ fn path_bounds(path: &Path, from: Vec2, to: Vec2) -> Rect {
 /// `radius` to a wall (a disc exactly tangent to a wall does not collide).
 pub fn collides(maze: &Maze, path: &Path, from: Vec2, to: Vec2, radius: f64) -> bool {
     let b = path_bounds(path, from, to);
-    maze.candidates(b.x0 - radius, b.x1 + radius).any(|i| {
-        let (w, wb) = (&maze.walls[i], &maze.wall_boxes[i]);
+    let (x0, x1, y0, y1) = (b.x0 - radius, b.x1 + radius, b.y0 - radius, b.y1 + radius);
+    maze.candidates(x0, x1).any(|i| {
+        let wb = &maze.wall_boxes[i];
         // Broad phase: the wall's box against the path's box grown by the
-        // radius. Only walls that pass it get the exact test.
-        wb.x0 < b.x1 + radius
-            && wb.x1 > b.x0 - radius
-            && wb.y0 < b.y1 + radius
-            && wb.y1 > b.y0 - radius
-            && path_distance(path, from, w) < radius
+        // radius, without branches (`&`: most walls fail it, unpredictably).
+        // Only walls that pass it get the exact test.
+        ((wb.x0 < x1) & (wb.x1 > x0) & (wb.y0 < y1) & (wb.y1 > y0))
+            && path_distance(path, from, &maze.walls[i]) < radius
     })
 }
 

@@ -153,8 +153,14 @@ pub struct RunSettings {
     pub test_epochs: u32,
     /// Fresh epochs of the champion's final test (default 1,000).
     pub final_test_epochs: u32,
-    /// Write a checkpoint every this many generations (default 10).
-    pub checkpoint_every: u64,
+    /// Write a checkpoint every this many generations; unset (the
+    /// default), at every monitoring point (every `monitor_every`
+    /// evaluations) and at the end. A checkpoint holds the optimiser's whole
+    /// state (CMA-ES's 200 x 200 covariance is about 2 MB of JSON), so
+    /// writing it every few of CMA-ES's short generations costs more than
+    /// it saves.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checkpoint_every: Option<u64>,
 }
 
 impl Default for RunSettings {
@@ -166,7 +172,7 @@ impl Default for RunSettings {
             monitor_every: 2_000,
             test_epochs: 100,
             final_test_epochs: 1_000,
-            checkpoint_every: 10,
+            checkpoint_every: None,
         }
     }
 }
@@ -306,11 +312,11 @@ impl RunConfig {
                 r.final_test_epochs.to_string(),
             ));
         }
-        if r.checkpoint_every == 0 {
+        if r.checkpoint_every == Some(0) {
             return Err(bad(
                 "run.checkpoint_every",
-                "at least 1 generation",
-                r.checkpoint_every.to_string(),
+                "at least 1 generation (or unset: at every monitoring point)",
+                "0".to_string(),
             ));
         }
         use common::controller::ControllerSpec;

@@ -91,13 +91,18 @@ impl Observer for Progress {
         match &self.bar {
             Some(bar) => bar.set_message(self.message()),
             None => eprintln!(
-                "{}: {evaluations} evals, best F {:.4}, test F {:.4}, success {:.0}%, stay {:.0}%, time {:.1}",
+                "{}: {evaluations} evals, best F {:.4}, test F {:.4}, success {:.0}%, stay {:.0}%, time to target {}",
                 self.label,
                 self.best,
                 test.fitness,
                 100.0 * test.success,
                 100.0 * test.stay,
-                test.time_mean
+                // No epoch reached the target: no time to show.
+                if test.time_mean.is_finite() {
+                    format!("{:.1} steps", test.time_mean)
+                } else {
+                    "-".to_string()
+                }
             ),
         }
     }

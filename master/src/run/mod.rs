@@ -304,7 +304,8 @@ pub fn run_one(
         ])?;
 
         let done = st.evaluations >= budget || st.optimizer.stop().is_some();
-        if st.evaluations >= st.next_monitor || done {
+        let monitored = st.evaluations >= st.next_monitor || done;
+        if monitored {
             while st.next_monitor <= st.evaluations {
                 st.next_monitor += cfg.run.monitor_every;
             }
@@ -326,7 +327,11 @@ pub fn run_one(
             best: raw[best_i],
             evals_per_second: eps,
         });
-        if st.generation % cfg.run.checkpoint_every == 0 || done {
+        let checkpoint = match cfg.run.checkpoint_every {
+            Some(every) => st.generation % every == 0,
+            None => monitored,
+        };
+        if checkpoint || done {
             save_checkpoint(&mut st, &ckpt_path, &mut gens, &mut mons, &mut timing)?;
         }
     }
