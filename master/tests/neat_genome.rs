@@ -4,7 +4,7 @@
 use common::{NeatLimits, NeatNetwork, NeatNodeKind};
 use master::optim::neat::{
     add_link, add_node, crossover, distance, ConnGene, DisabledGeneRule, InnovationRegistry,
-    NeatGenome, NeatParams, NodeGene,
+    NeatGenome, NeatParams, NodeGene, OldGeneWalk,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -92,6 +92,72 @@ fn two_genomes_splitting_the_same_link_get_the_same_node_and_innovations() {
         "the out-link the old weight"
     );
     assert_eq!(a.hidden_nodes(), 1);
+}
+
+/// Which gene an add-node mutation split, as frequencies over `trials`
+/// seeds: `counts[k]` for gene `k`, and the failures.
+fn split_frequencies(g0: &NeatGenome, p: &NeatParams, trials: u64) -> (Vec<f64>, f64) {
+    let mut counts = vec![0u64; g0.conns.len()];
+    let mut failures = 0u64;
+    for seed in 0..trials {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut reg = InnovationRegistry::new(100, 100);
+        let mut g = g0.clone();
+        if add_node(&mut g, &mut reg, p, &mut rng) {
+            let k = (0..g0.conns.len())
+                .find(|&k| g0.conns[k].enabled && !g.conns[k].enabled)
+                .expect("the split gene is disabled");
+            counts[k] += 1;
+        } else {
+            assert_eq!(g, *g0, "a failed add-node leaves the genome alone");
+            failures += 1;
+        }
+    }
+    let f = |c: u64| c as f64 / trials as f64;
+    (counts.into_iter().map(f).collect(), f(failures))
+}
+
+#[test]
+fn the_old_gene_walk_of_add_node_follows_its_rule() {
+    // Genes: 0 in0->out (enabled), 1 in1->out (disabled), 2 bias->out,
+    // 3 in0->h4, 4 h4->out: 5 genes, under split_old_genes_below = 15.
+    let g0 = genome(
+        &[4],
+        vec![
+            conn(0, 0, 3, 0.5, true),
+            conn(1, 1, 3, 0.5, false),
+            conn(2, 2, 3, 0.5, true),
+            conn(3, 0, 4, 1.0, true),
+            conn(4, 4, 3, 0.5, true),
+        ],
+    );
+    let mut p = params();
+    assert_eq!(p.split_old_genes_below, 15);
+    let trials = 20_000;
+    let close = |got: f64, want: f64| (got - want).abs() < 0.015;
+
+    // Eligible genes only (0, 3, 4), each taken with 0.7.
+    p.split_old_genes_walk = OldGeneWalk::Eligible;
+    let (c, fail) = split_frequencies(&g0, &p, trials);
+    for (got, want) in [(c[0], 0.7), (c[3], 0.21), (c[4], 0.063), (fail, 0.027)] {
+        assert!(close(got, want), "eligible walk: {got} vs {want}");
+    }
+    assert_eq!((c[1], c[2]), (0.0, 0.0));
+
+    // NEAT's walk: stopping on the disabled gene 1 fails (0.3 x 0.7), the
+    // bias gene 2 is passed over, then genes 3 and 4.
+    p.split_old_genes_walk = OldGeneWalk::AllGenes;
+    let (c, fail) = split_frequencies(&g0, &p, trials);
+    let want_fail = 0.3 * 0.7 + 0.3f64.powi(4);
+    for (got, want) in [
+        (c[0], 0.7),
+        (c[3], 0.3 * 0.3 * 0.7),
+        (c[4], 0.3f64.powi(3) * 0.7),
+        (fail, want_fail),
+    ] {
+        assert!(close(got, want), "NEAT walk: {got} vs {want}");
+    }
+    assert_eq!((c[1], c[2]), (0.0, 0.0));
 }
 
 #[test]

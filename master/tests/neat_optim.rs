@@ -3,7 +3,7 @@
 //! `tell`, identical continuation after save and load, refused input.
 
 use common::{Genome, NeatLimits, NeatNetwork};
-use master::optim::neat::{distance, Neat, NeatParams};
+use master::optim::neat::{distance, Neat, NeatGenome, NeatParams};
 use master::optim::{Candidate, CandidateId, OptimError, Optimizer, Scored};
 
 fn neat(preset: &str, pop: usize, seed: u64) -> Neat {
@@ -126,7 +126,10 @@ fn dynamic_threshold_moves_toward_the_target_species_count() {
     // tolman: target 10 species, step 0.3, floor 0.3.
     let mut n = neat("tolman", 200, 2);
     let mut counts = Vec::new();
-    for g in 0..40 {
+    // The count first overshoots (about 80 species by generation 5 from a
+    // single one) and comes back down by 0.3 of δ_t per generation: judge
+    // it once it has had time to settle.
+    for g in 0..60 {
         let before = n.threshold();
         step(&mut n);
         let species = n.species().len();
@@ -142,7 +145,7 @@ fn dynamic_threshold_moves_toward_the_target_species_count() {
         );
         counts.push(species);
     }
-    let late = counts[20..].iter().sum::<usize>() as f64 / 20.0;
+    let late = counts[40..].iter().sum::<usize>() as f64 / 20.0;
     assert!(
         (5.0..=20.0).contains(&late),
         "species count held near 10: {late}"
@@ -302,4 +305,103 @@ fn bad_tells_are_refused_by_name() {
     // Nothing was consumed by the refusals.
     assert_eq!(n.tell(&score(&cands)), Ok(()));
     assert_eq!(n.generation(), 1);
+}
+
+fn neat_with(over: &str, seed: u64) -> Neat {
+    let over: toml::Table = toml::from_str(over).unwrap();
+    let params = NeatParams::from_preset("stanley2002", Some(&over)).unwrap();
+    Neat::new(params, 2, 1, seed).unwrap()
+}
+
+#[test]
+fn champion_copy_by_offspring_copies_a_lone_champion_with_many_offspring() {
+    // Every genome its own species (tiny δ_t); genome 7 is far fitter than
+    // the rest, so its one-member species gets every offspring. Children
+    // are mutated clones whose weights always change (no structural
+    // mutation), so an exact copy can only be the champion copy.
+    for (by, copies) in [("members", 0), ("offspring", 1)] {
+        let mut n = neat_with(
+            &format!(
+                "population_size = 20\ncompat_threshold = 0.001\nchampion_copy_by = \"{by}\"\n\
+                 weight_mutate_prob = 1.0\nadd_node_prob = 0.0\nadd_link_prob = 0.0"
+            ),
+            5,
+        );
+        assert_eq!(n.species().len(), 20);
+        let cands = n.ask().unwrap();
+        let scored: Vec<Scored> = cands
+            .iter()
+            .enumerate()
+            .map(|(i, c)| Scored {
+                id: c.id,
+                fitness: if i == 7 { 0.0 } else { 1e6 },
+                tie_break: i as u64,
+            })
+            .collect();
+        let champ = n.population()[7].genome.clone();
+        n.tell(&scored).unwrap();
+        let got = n.population().iter().filter(|m| m.genome == champ).count();
+        assert_eq!(got, copies, "champion_copy_by = {by}");
+    }
+}
+
+#[test]
+fn delta_coding_fills_the_population_with_clones_of_the_two_best_champions() {
+    let mut n = neat_with(
+        "population_size = 30\ncompat_threshold = 0.6\n\
+         population_stagnation_generations = 3\ndelta_coding = true",
+        2,
+    );
+    // Fitness by position, the same every generation: the best (position
+    // 0) never improves after generation 0, so generation 3 triggers.
+    let by_position = |cands: &[Candidate]| -> Vec<Scored> {
+        cands
+            .iter()
+            .enumerate()
+            .map(|(i, c)| Scored {
+                id: c.id,
+                fitness: 1.0 + i as f64 / 100.0,
+                tie_break: i as u64,
+            })
+            .collect()
+    };
+    for _ in 0..3 {
+        let cands = n.ask().unwrap();
+        n.tell(&by_position(&cands)).unwrap();
+    }
+    let cands = n.ask().unwrap();
+    // Champions (lowest position) of the two best species.
+    let mut champions: Vec<usize> = n
+        .species()
+        .iter()
+        .map(|s| *s.members.iter().min().unwrap())
+        .collect();
+    champions.sort_unstable();
+    assert!(champions.len() >= 2, "needs two species");
+    let (a, b) = (
+        n.population()[champions[0]].genome.clone(),
+        n.population()[champions[1]].genome.clone(),
+    );
+    n.tell(&by_position(&cands)).unwrap();
+    let pop = n.population();
+    assert_eq!(pop.len(), 30);
+    let exact = |c: &NeatGenome| pop.iter().filter(|m| m.genome == *c).count();
+    assert!(exact(&a) >= 1 && exact(&b) >= 1, "one exact copy of each");
+    let innovations =
+        |g: &NeatGenome| -> Vec<u32> { g.conns.iter().map(|c| c.innovation).collect() };
+    // A clone of `c` with its weights mutated or one link added.
+    let clone_of = |g: &NeatGenome, c: &NeatGenome| {
+        let (gi, ci) = (innovations(g), innovations(c));
+        g.nodes == c.nodes && ci.iter().all(|i| gi.contains(i)) && gi.len() <= ci.len() + 1
+    };
+    let from_a = pop.iter().filter(|m| clone_of(&m.genome, &a)).count();
+    assert!(
+        pop.iter()
+            .all(|m| clone_of(&m.genome, &a) || clone_of(&m.genome, &b)),
+        "every child is a super-champion clone"
+    );
+    assert!(
+        from_a >= 15,
+        "the best species has half the population: {from_a}"
+    );
 }

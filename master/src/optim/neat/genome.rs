@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use common::{NeatLink, NeatNetworkDesc, NeatNode, NeatNodeKind};
 
-use super::params::{DisabledGeneRule, NeatParams, WeightMutation};
+use super::params::{DisabledGeneRule, NeatParams, OldGeneWalk, WeightMutation};
 
 /// A node gene.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -443,9 +443,11 @@ pub fn mutate_weights<R: Rng>(g: &mut NeatGenome, p: &NeatParams, rng: &mut R) {
 /// the link out of it the old weight. Returns whether a node was added.
 ///
 /// In a genome with fewer than `p.split_old_genes_below` connection genes
-/// the choice is biased toward old genes, as NEAT 1.2: eligible genes are
+/// the choice is biased toward old genes, as a branch of NEAT's C++ code
+/// (switched off in NEAT 1.2, kept here: it matters on XOR): eligible genes are
 /// visited in innovation order and each is taken with probability 0.7; if
-/// none is taken, no node is added.
+/// none is taken, no node is added ([`OldGeneWalk::Eligible`]; see
+/// [`OldGeneWalk::AllGenes`] for NEAT's walk).
 pub fn add_node<R: Rng>(
     g: &mut NeatGenome,
     reg: &mut InnovationRegistry,
@@ -459,9 +461,23 @@ pub fn add_node<R: Rng>(
         return false;
     }
     let k = if g.conns.len() < p.split_old_genes_below {
-        match candidates.iter().find(|_| rng.random_bool(0.7)) {
-            Some(&k) => k,
-            None => return false,
+        match p.split_old_genes_walk {
+            OldGeneWalk::Eligible => match candidates.iter().find(|_| rng.random_bool(0.7)) {
+                Some(&k) => k,
+                None => return false,
+            },
+            OldGeneWalk::AllGenes => {
+                let from_bias = |k: usize| g.kind_of(g.conns[k].from) == Some(NeatNodeKind::Bias);
+                let mut k = candidates[0];
+                // Pass on with probability 0.3, always past bias genes.
+                while k < g.conns.len() && (!rng.random_bool(0.7) || from_bias(k)) {
+                    k += 1;
+                }
+                if k == g.conns.len() || !g.conns[k].enabled {
+                    return false;
+                }
+                k
+            }
         }
     } else {
         candidates[rng.random_range(0..candidates.len())]

@@ -19,7 +19,11 @@
 //!   species (`r = survival_threshold`) become parents; a species' champion
 //!   is copied unchanged when the species has more than 5 members; a species
 //!   whose best fitness has not improved for 15 generations gets no
-//!   offspring unless it holds the population's best genome.
+//!   offspring unless it holds the population's best genome. NEAT 1.2 C++
+//!   variants are parameters: the champion copy decided by offspring count,
+//!   a stagnation penalty factor (0.01) without sparing the best species,
+//!   and population stagnation with "delta coding" (the two best species'
+//!   champions cloned into the whole population).
 //! - **Fitness**: the optimiser is told the minimised `F` (possibly
 //!   Vickrey-thresholded, `F > -1`) and maximises `f = 1/(1+F)`. Among equal
 //!   `f`, the lower [`Scored::tie_break`] ranks first (then the lower id).
@@ -52,7 +56,8 @@ pub use genome::{
     NeatGenome, NodeGene,
 };
 pub use params::{
-    DisabledGeneRule, DynamicThreshold, NeatParams, Representative, WeightMutation, PRESETS,
+    ChampionCopyBy, DisabledGeneRule, DynamicThreshold, NeatParams, OldGeneWalk, Representative,
+    WeightMutation, PRESETS,
 };
 
 use std::cmp::Ordering;
@@ -133,6 +138,10 @@ pub struct Neat {
     best: Option<BestSoFar>,
     last_stats: Option<GenerationStats>,
 }
+
+/// Probability that a super-champion clone has its weights mutated rather
+/// than a link added (NEAT 1.2 C++, `Species::reproduce`).
+const SUPER_CHAMPION_WEIGHT_PROB: f64 = 0.8;
 
 /// Below every maximised fitness `1/(1+F)` (always > 0); finite, so that
 /// the state survives JSON.
@@ -296,26 +305,30 @@ impl Neat {
     }
 
     /// Offspring per species: proportional to the mean member fitness (the
-    /// sum of shared fitness) of eligible species, largest remainder.
-    fn allot(&self, fits: &[Fit], eligible: &[bool]) -> Vec<usize> {
+    /// sum of shared fitness) times the species' `factor`, largest
+    /// remainder. Species with a zero factor get none; if every product is
+    /// zero, the species with a positive factor share the population
+    /// equally.
+    fn allot(&self, fits: &[Fit], factor: &[f64]) -> Vec<usize> {
         let pop = self.params.population_size;
         let means: Vec<f64> = self
             .species
             .iter()
-            .zip(eligible)
-            .map(|(s, &e)| {
-                if e {
-                    s.members.iter().map(|&i| fits[i].f).sum::<f64>() / s.members.len() as f64
+            .zip(factor)
+            .map(|(s, &w)| {
+                if w > 0.0 {
+                    w * s.members.iter().map(|&i| fits[i].f).sum::<f64>() / s.members.len() as f64
                 } else {
                     0.0
                 }
             })
             .collect();
         let total: f64 = means.iter().sum();
+        let eligible: Vec<bool> = factor.iter().map(|&w| w > 0.0).collect();
         let n_eligible = eligible.iter().filter(|&&e| e).count().max(1);
         let exact: Vec<f64> = means
             .iter()
-            .zip(eligible)
+            .zip(&eligible)
             .map(|(&m, &e)| {
                 if total > 0.0 && total.is_finite() {
                     pop as f64 * m / total
@@ -339,6 +352,74 @@ impl Neat {
             counts[*k] += 1;
         }
         counts
+    }
+
+    /// Offspring per species for generation `g` (members sorted by rank,
+    /// `best_k` the species of the population's best genome), and how many
+    /// of them are super-champion clones. Stagnant species have their
+    /// fitness multiplied by `stagnation_penalty` (the best one spared if
+    /// `stagnation_spares_best`); if that leaves no species with a positive
+    /// factor, the best species gets the whole population (as NEAT 1.2 C++
+    /// when the population "died"). After population stagnation only the
+    /// two best species reproduce (delta coding: half the population each,
+    /// as super-champion clones).
+    fn plan(&mut self, fits: &[Fit], best_k: usize) -> (Vec<usize>, Vec<usize>) {
+        let g = self.generation;
+        let mut factor: Vec<f64> = self
+            .species
+            .iter()
+            .enumerate()
+            .map(|(k, s)| {
+                if (k == best_k && self.params.stagnation_spares_best)
+                    || g - s.last_improved < self.params.stagnation_generations
+                {
+                    1.0
+                } else {
+                    self.params.stagnation_penalty
+                }
+            })
+            .collect();
+        if factor.iter().all(|&w| w <= 0.0) {
+            factor[best_k] = 1.0;
+        }
+        // Offspring per species, and how many of them are super-champion
+        // clones (delta coding).
+        let mut super_clones = vec![0usize; self.species.len()];
+        let mut counts = None;
+        if let Some(limit) = self.params.population_stagnation_generations {
+            if g - self.population_last_improved >= limit {
+                let mut by_top: Vec<usize> = (0..self.species.len()).collect();
+                by_top.sort_by(|&a, &b| {
+                    rank(
+                        &fits[self.species[a].members[0]],
+                        &fits[self.species[b].members[0]],
+                    )
+                });
+                if self.params.delta_coding {
+                    let pop = self.params.population_size;
+                    let mut c = vec![0usize; self.species.len()];
+                    if by_top.len() == 1 {
+                        c[by_top[0]] = pop;
+                    } else {
+                        c[by_top[0]] = pop / 2;
+                        c[by_top[1]] = pop - pop / 2;
+                    }
+                    for &k in by_top.iter().take(2) {
+                        self.species[k].last_improved = g;
+                    }
+                    super_clones.clone_from(&c);
+                    counts = Some(c);
+                } else {
+                    factor = vec![0.0; self.species.len()];
+                    for &k in by_top.iter().take(2) {
+                        factor[k] = 1.0;
+                    }
+                }
+                self.population_last_improved = g;
+            }
+        }
+        let counts = counts.unwrap_or_else(|| self.allot(fits, &factor));
+        (counts, super_clones)
     }
 
     /// Breed the next generation from the told fitness and speciate it.
@@ -368,29 +449,7 @@ impl Neat {
             self.population_best = pop_top;
             self.population_last_improved = g;
         }
-        let mut eligible: Vec<bool> = self
-            .species
-            .iter()
-            .enumerate()
-            .map(|(k, s)| k == best_k || g - s.last_improved < p.stagnation_generations)
-            .collect();
-        if let Some(limit) = p.population_stagnation_generations {
-            if g - self.population_last_improved >= limit {
-                let mut by_top: Vec<usize> = (0..self.species.len()).collect();
-                by_top.sort_by(|&a, &b| {
-                    rank(
-                        &fits[self.species[a].members[0]],
-                        &fits[self.species[b].members[0]],
-                    )
-                });
-                eligible = vec![false; self.species.len()];
-                for &k in by_top.iter().take(2) {
-                    eligible[k] = true;
-                }
-                self.population_last_improved = g;
-            }
-        }
-        let counts = self.allot(fits, &eligible);
+        let (counts, super_clones) = self.plan(fits, best_k);
 
         self.registry.new_generation();
         let mut next: Vec<NeatGenome> = Vec::with_capacity(p.population_size);
@@ -403,8 +462,27 @@ impl Neat {
             let pool_len = ((p.survival_threshold * size as f64).floor() as usize + 1).min(size);
             let pool = &members[..pool_len];
             let mut made = 0;
-            if size > p.champion_copy_above {
-                next.push(self.population[members[0]].genome.clone());
+            let champion = &self.population[members[0]].genome;
+            // Super-champion clones: weights mutated (or a link added), the
+            // last one exact.
+            for j in 0..super_clones[k] {
+                let mut child = champion.clone();
+                if j + 1 < super_clones[k] {
+                    if p.add_link_prob == 0.0 || self.rng.random_bool(SUPER_CHAMPION_WEIGHT_PROB) {
+                        mutate_weights(&mut child, &p, &mut self.rng);
+                    } else {
+                        add_link(&mut child, &mut self.registry, &p, &mut self.rng);
+                    }
+                }
+                next.push(child);
+                made += 1;
+            }
+            let copy_size = match p.champion_copy_by {
+                ChampionCopyBy::Members => size,
+                ChampionCopyBy::Offspring => n,
+            };
+            if made == 0 && copy_size > p.champion_copy_above {
+                next.push(champion.clone());
                 made += 1;
             }
             while made < n {
@@ -576,5 +654,121 @@ impl Optimizer for Neat {
 
     fn evaluations(&self) -> u64 {
         self.evaluations
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A `stanley2002` NEAT of `pop` genomes split by hand into species of
+    /// the given sizes (in index order) at generation 20, every species and
+    /// the population last improved in generation 20, every fitness 0.5
+    /// (so members rank in index order).
+    fn split(pop: usize, sizes: &[usize], over: &str) -> (Neat, Vec<Fit>) {
+        let over: toml::Table =
+            toml::from_str(&format!("population_size = {pop}\n{over}")).unwrap();
+        let params = NeatParams::from_preset("stanley2002", Some(&over)).unwrap();
+        let mut n = Neat::new(params, 2, 1, 1).unwrap();
+        let mut start = 0;
+        let mut species = Vec::new();
+        for (k, &size) in sizes.iter().enumerate() {
+            species.push(Species {
+                id: k as u32,
+                representative: n.population[start].genome.clone(),
+                members: (start..start + size).collect(),
+                best_fitness: 0.5,
+                last_improved: 20,
+            });
+            start += size;
+        }
+        assert_eq!(start, pop);
+        n.species = species;
+        n.generation = 20;
+        n.population_best = 0.5;
+        n.population_last_improved = 20;
+        let fits = (0..pop)
+            .map(|i| Fit {
+                f: 0.5,
+                tie: i as u64,
+                id: i as u64,
+            })
+            .collect();
+        (n, fits)
+    }
+
+    #[test]
+    fn a_stagnant_species_fitness_is_multiplied_by_the_penalty() {
+        // Species 1 has not improved for 20 >= 15 generations.
+        for (penalty, want) in [(0.0, vec![10, 0]), (0.25, vec![8, 2]), (1.0, vec![5, 5])] {
+            let (mut n, fits) = split(10, &[5, 5], &format!("stagnation_penalty = {penalty}"));
+            n.species[1].last_improved = 0;
+            assert_eq!(n.plan(&fits, 0), (want, vec![0, 0]), "penalty {penalty}");
+        }
+    }
+
+    #[test]
+    fn the_best_species_is_spared_the_stagnation_rule_only_if_told() {
+        // Species 0 (the best) and 1 are stagnant, species 2 is not.
+        let plan = |over: &str, all_stagnant: bool| {
+            let (mut n, fits) = split(100, &[40, 30, 30], over);
+            n.species[0].last_improved = 0;
+            n.species[1].last_improved = 0;
+            if all_stagnant {
+                n.species[2].last_improved = 0;
+            }
+            n.plan(&fits, 0).0
+        };
+        assert_eq!(plan("", false), vec![50, 0, 50]);
+        assert_eq!(
+            plan("stagnation_spares_best = false", false),
+            vec![0, 0, 100]
+        );
+        // 100 x (0.2, 0.2, 1) / 1.4 = 14.29, 14.29, 71.43; the one left
+        // over goes to the largest remainder.
+        assert_eq!(
+            plan(
+                "stagnation_spares_best = false\nstagnation_penalty = 0.2",
+                false
+            ),
+            vec![14, 14, 72]
+        );
+        // Nobody may reproduce: the best species gets the population.
+        assert_eq!(
+            plan("stagnation_spares_best = false", true),
+            vec![100, 0, 0]
+        );
+    }
+
+    #[test]
+    fn population_stagnation_leaves_the_two_best_species() {
+        let over = "population_stagnation_generations = 20";
+        for delta in [false, true] {
+            let (mut n, mut fits) =
+                split(11, &[3, 4, 4], &format!("{over}\ndelta_coding = {delta}"));
+            // Champions: species 1 best, then species 2, then species 0.
+            fits[3].f = 0.9;
+            fits[7].f = 0.8;
+            for s in &mut n.species {
+                s.last_improved = 0;
+            }
+            n.population_last_improved = 0;
+            let (counts, supers) = n.plan(&fits, 1);
+            assert_eq!(counts.iter().sum::<usize>(), 11);
+            assert_eq!(counts[0], 0, "delta coding {delta}");
+            assert_eq!(n.population_last_improved, 20, "the counter restarts");
+            if delta {
+                assert_eq!(counts, vec![0, 5, 6]);
+                assert_eq!(supers, counts, "all of them super-champion clones");
+                let improved: Vec<u64> = n.species.iter().map(|s| s.last_improved).collect();
+                assert_eq!(improved, vec![0, 20, 20]);
+            } else {
+                assert_eq!(supers, vec![0, 0, 0]);
+            }
+        }
+        // A single species gets everything.
+        let (mut n, fits) = split(11, &[11], &format!("{over}\ndelta_coding = true"));
+        n.population_last_improved = 0;
+        assert_eq!(n.plan(&fits, 0), (vec![11], vec![11]));
     }
 }

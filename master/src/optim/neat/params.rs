@@ -61,6 +61,36 @@ pub enum DisabledGeneRule {
     Neat12,
 }
 
+/// What decides whether a species' champion is copied unchanged into the
+/// next generation (when it exceeds `champion_copy_above`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ChampionCopyBy {
+    /// The species' member count (the paper: "the champion of each species
+    /// with more than five networks was copied").
+    #[default]
+    Members,
+    /// The species' offspring count this generation (NEAT 1.2 C++,
+    /// `Species::reproduce`: `expected_offspring > 5`).
+    Offspring,
+}
+
+/// Which genes the old-gene walk of an add-node mutation (genomes with
+/// fewer than `split_old_genes_below` genes) can stop on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OldGeneWalk {
+    /// Only the splittable genes (enabled, not from the bias) are visited,
+    /// each taken with probability 0.7.
+    #[default]
+    Eligible,
+    /// NEAT's walk (`Genome::mutate_add_node`, the branch for small
+    /// genomes): from the first splittable gene, every later gene is
+    /// visited, bias genes passed over; the walk stops on each with
+    /// probability 0.7, and stopping on a disabled gene adds no node.
+    AllGenes,
+}
+
 /// Moves the compatibility threshold toward a target species count after
 /// each speciation (Stanley and Miikkulainen 2004).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -107,15 +137,36 @@ pub struct NeatParams {
     /// A species' champion is copied unchanged into the next generation when
     /// the species has more than this many members (the paper: 5).
     pub champion_copy_above: usize,
+    /// Whether `champion_copy_above` counts members or offspring.
+    #[serde(default)]
+    pub champion_copy_by: ChampionCopyBy,
     /// A species whose best fitness has not improved for this many
-    /// generations gets no offspring, unless it holds the population's best
-    /// genome.
+    /// generations is stagnant: its members' fitness is multiplied by
+    /// `stagnation_penalty` when offspring are allotted.
     pub stagnation_generations: u64,
+    /// Factor on a stagnant species' fitness when allotting offspring: 0 (the
+    /// paper: "not allowed to reproduce"), NEAT 1.2 C++ 0.01.
+    #[serde(default)]
+    pub stagnation_penalty: f64,
+    /// Whether the species holding the population's best genome is spared
+    /// the stagnation rule (true before this key existed; NEAT 1.2 C++ does
+    /// not spare it).
+    #[serde(default = "yes")]
+    pub stagnation_spares_best: bool,
     /// If set: when the population's best fitness has not improved for this
     /// many generations, only the two best species reproduce (NEAT 1.2 C++
     /// uses 20); the counter then restarts.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub population_stagnation_generations: Option<u64>,
+    /// How the two best species reproduce after population stagnation:
+    /// false, in proportion to their fitness as usual; true, NEAT 1.2 C++'s
+    /// "delta coding": the best species gets half the population and the
+    /// second the rest (the best gets all if it is alone), every child a
+    /// clone of its species' champion ("super champion") whose weights are
+    /// mutated (with probability 0.8, else a link is added), the last one
+    /// an exact copy; both species count as improved.
+    #[serde(default)]
+    pub delta_coding: bool,
 
     /// Fraction of offspring made by mutation alone, without crossover.
     pub mutate_only_prob: f64,
@@ -154,8 +205,13 @@ pub struct NeatParams {
     /// Probability that a mutation adds a node (splitting an enabled link).
     pub add_node_prob: f64,
     /// Add-node mutations in genomes with fewer connection genes than this
-    /// prefer old genes (NEAT 1.2: 15); 0 splits a uniformly chosen link.
+    /// prefer old genes (a branch of NEAT's `mutate_add_node` for fewer
+    /// than 15 genes, switched off in NEAT 1.2); 0 splits a uniformly
+    /// chosen link.
     pub split_old_genes_below: usize,
+    /// The old-gene walk's rule.
+    #[serde(default)]
+    pub split_old_genes_walk: OldGeneWalk,
     /// Probability that a mutation adds a link (when it did not add a node).
     pub add_link_prob: f64,
     /// Probability that an add-link mutation looks for a recurrent link
@@ -167,6 +223,10 @@ pub struct NeatParams {
     pub toggle_enable_prob: f64,
     /// Probability that a mutation re-enables the first disabled gene.
     pub reenable_prob: f64,
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn known_presets() -> String {
@@ -244,6 +304,7 @@ impl NeatParams {
             ("recurrent_link_prob", self.recurrent_link_prob),
             ("toggle_enable_prob", self.toggle_enable_prob),
             ("reenable_prob", self.reenable_prob),
+            ("stagnation_penalty", self.stagnation_penalty),
         ];
         for (field, p) in probs {
             if !(0.0..=1.0).contains(&p) {
@@ -313,6 +374,23 @@ mod tests {
             p.validate().unwrap();
         }
         let s = NeatParams::from_preset("stanley2002", None).unwrap();
+        assert_eq!(s.weight_mutate_prob, 0.9, "NEAT 1.2's test.ne");
+        assert_eq!(
+            (
+                s.champion_copy_by,
+                s.stagnation_penalty,
+                s.stagnation_spares_best,
+                s.delta_coding,
+                s.split_old_genes_walk
+            ),
+            (
+                ChampionCopyBy::Members,
+                0.0,
+                true,
+                false,
+                OldGeneWalk::Eligible
+            )
+        );
         assert_eq!(
             (
                 s.excess_coefficient,
@@ -337,6 +415,7 @@ mod tests {
         );
         let t = NeatParams::from_preset("tolman", None).unwrap();
         assert_eq!(t.population_size, 500);
+        assert_eq!(t.weight_mutate_prob, 0.8);
         assert_eq!(t.dynamic_threshold.unwrap().target_species, 10);
     }
 
