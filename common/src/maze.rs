@@ -232,12 +232,9 @@ impl Maze {
     /// [`Self::candidates`]), split by orientation for the vectorised ray
     /// caster; `None` when no grid was built.
     #[inline]
-    pub fn axis_walls(&self, x0: f64, x1: f64) -> Option<&AxisWalls> {
+    pub fn axis_walls(&self, x0: f64, x1: f64) -> Option<AxisWalls<'_>> {
         let g = &self.grid;
-        match g.cell(x0, x1) {
-            Some(c) => g.axis.get(c),
-            None => g.all.as_ref(),
-        }
+        g.axis_walls(g.cell(x0, x1).unwrap_or(g.cells.len()))
     }
 
     /// Bounding box of all walls, m.
@@ -253,30 +250,48 @@ impl Maze {
 
 /// A set of walls split by orientation, each with its bounding box: what
 /// [`crate::sensors::read_fast`] casts its rays on.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct AxisWalls {
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisWalls<'a> {
     /// Horizontal walls (`a.y == b.y`): their `y`, m, and box.
-    pub h: Vec<(f64, Rect)>,
+    pub h: &'a [(f64, Rect)],
     /// Vertical walls (`a.x == b.x`, `a.y != b.y`): their `x`, m, and box.
-    pub v: Vec<(f64, Rect)>,
+    pub v: &'a [(f64, Rect)],
     /// Whether some wall of the set is neither.
     pub other: bool,
 }
 
-impl AxisWalls {
-    fn of(walls: &[Segment], boxes: &[Rect], idx: impl Iterator<Item = usize>) -> Self {
-        let mut out = Self::default();
-        for i in idx {
-            let (w, b) = (&walls[i], boxes[i]);
-            if w.a[1] == w.b[1] {
-                out.h.push((w.a[1], b));
-            } else if w.a[0] == w.b[0] {
-                out.v.push((w.a[0], b));
-            } else {
-                out.other = true;
-            }
+/// Where one set of [`AxisWalls`] lies in the grid's shared arrays.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct AxisRange {
+    h: (u32, u32),
+    v: (u32, u32),
+    other: bool,
+}
+
+/// Append the walls `idx` to `h` / `v` by orientation.
+fn split_axis(
+    walls: &[Segment],
+    boxes: &[Rect],
+    idx: impl Iterator<Item = usize>,
+    h: &mut Vec<(f64, Rect)>,
+    v: &mut Vec<(f64, Rect)>,
+) -> AxisRange {
+    let (h0, v0) = (h.len() as u32, v.len() as u32);
+    let mut other = false;
+    for i in idx {
+        let (w, b) = (&walls[i], boxes[i]);
+        if w.a[1] == w.b[1] {
+            h.push((w.a[1], b));
+        } else if w.a[0] == w.b[0] {
+            v.push((w.a[0], b));
+        } else {
+            other = true;
         }
-        out
+    }
+    AxisRange {
+        h: (h0, h.len() as u32),
+        v: (v0, v.len() as u32),
+        other,
     }
 }
 
@@ -289,10 +304,11 @@ pub struct WallGrid {
     /// (start, end) into `idx` for each cell.
     cells: Vec<(u32, u32)>,
     idx: Vec<u16>,
-    /// Each cell's walls by orientation.
-    axis: Vec<AxisWalls>,
-    /// Every wall by orientation (queries the grid does not cover).
-    all: Option<AxisWalls>,
+    /// Each cell's walls by orientation, then every wall's (for queries
+    /// the grid does not cover), as ranges of `axis_h` / `axis_v`.
+    axis: Vec<AxisRange>,
+    axis_h: Vec<(f64, Rect)>,
+    axis_v: Vec<(f64, Rect)>,
 }
 
 impl WallGrid {
@@ -314,13 +330,21 @@ impl WallGrid {
             }
             cells.push((start, idx.len() as u32));
         }
-        let axis = cells
+        let (mut axis_h, mut axis_v) = (Vec::new(), Vec::new());
+        let mut axis: Vec<AxisRange> = cells
             .iter()
             .map(|&(s, e)| {
-                let list = &idx[s as usize..e as usize];
-                AxisWalls::of(walls, boxes, list.iter().map(|&i| usize::from(i)))
+                let list = idx[s as usize..e as usize].iter().map(|&i| usize::from(i));
+                split_axis(walls, boxes, list, &mut axis_h, &mut axis_v)
             })
             .collect();
+        axis.push(split_axis(
+            walls,
+            boxes,
+            0..walls.len(),
+            &mut axis_h,
+            &mut axis_v,
+        ));
         Self {
             x0,
             cell,
@@ -328,8 +352,19 @@ impl WallGrid {
             cells,
             idx,
             axis,
-            all: Some(AxisWalls::of(walls, boxes, 0..walls.len())),
+            axis_h,
+            axis_v,
         }
+    }
+
+    /// Cell `c`'s walls by orientation (`c == cells.len()`: every wall).
+    fn axis_walls(&self, c: usize) -> Option<AxisWalls<'_>> {
+        let r = self.axis.get(c)?;
+        Some(AxisWalls {
+            h: &self.axis_h[r.h.0 as usize..r.h.1 as usize],
+            v: &self.axis_v[r.v.0 as usize..r.v.1 as usize],
+            other: r.other,
+        })
     }
 
     /// The list of the cell holding the middle of `[a, b]`, if that cell

@@ -277,7 +277,7 @@ pub fn read_fast(
     let n_near = walls
         .h
         .iter()
-        .chain(&walls.v)
+        .chain(walls.v)
         .filter(|(_, b)| near(b))
         .count();
     if n_near > NEAR_CAP {
@@ -285,7 +285,7 @@ pub fn read_fast(
         return read(maze, pose, radius, range, noise, out);
     }
     let mut best = [f64::INFINITY; N];
-    for (at, b) in &walls.h {
+    for (at, b) in walls.h {
         let near = near(b);
         for k in 0..N {
             let miss = (b.x0 > rx1[k]) | (b.x1 < rx0[k]) | (b.y0 > ry1[k]) | (b.y1 < ry0[k]);
@@ -295,7 +295,7 @@ pub fn read_fast(
             best[k] = if hit & (t < best[k]) { t } else { best[k] };
         }
     }
-    for (at, b) in &walls.v {
+    for (at, b) in walls.v {
         let near = near(b);
         for k in 0..N {
             let miss = (b.x0 > rx1[k]) | (b.x1 < rx0[k]) | (b.y0 > ry1[k]) | (b.y1 < ry0[k]);
