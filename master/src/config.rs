@@ -404,6 +404,10 @@ mod tests {
         let cases = [
             ("name = \"x\"\n[run]\nbudget = 0\n", "run.budget"),
             ("name = \"x\"\n[run]\nruns = 0\n", "run.runs"),
+            (
+                "name = \"x\"\n[run]\ncheckpoint_every = 0\n",
+                "run.checkpoint_every",
+            ),
             ("name = \"x\"\n[optimizer]\nkind = \"cma\"\nsigma0 = -1.0\n", "optimizer.sigma0"),
             ("name = \"a/b\"\n", "name"),
             ("name = \"x\"\n[experiment.maze]\nwidth = 0.0\n", "maze.width"),

@@ -34,7 +34,6 @@ seed = 5
 monitor_every = 1000
 test_epochs = 20
 final_test_epochs = 40
-checkpoint_every = 3
 "#;
 
 fn scratch(name: &str) -> PathBuf {
