@@ -167,7 +167,13 @@ pub fn cli_main() -> ExitCode {
     let _ = tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+                // tonic logs refused TLS handshakes ("tls accept error",
+                // with the reason) at debug: an operator wants to see them.
+                .unwrap_or_else(|_| {
+                    tracing_subscriber::EnvFilter::new(
+                        "info,tonic::transport::server::io_stream=debug",
+                    )
+                }),
         )
         .with_writer(std::io::stderr)
         .try_init();

@@ -39,6 +39,7 @@ use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint, Identity};
 use tracing::Instrument;
 
+use super::tls_check::TlsCheck;
 use super::{bitwise_difference, EvalError, EvalJob, Evaluator, WorkerStats};
 
 /// How the farm finds, talks to and schedules workers.
@@ -185,6 +186,8 @@ enum State {
 struct Slot {
     name: String,
     addr: SocketAddr,
+    /// The name its TLS certificate must carry.
+    domain: String,
     client: Client,
     state: State,
     failures_in_row: u32,
@@ -281,6 +284,8 @@ pub struct Farm {
     rt: tokio::runtime::Runtime,
     config: FarmConfig,
     tls: Option<ClientTlsConfig>,
+    /// Explains refused TLS handshakes (the same certificates as `tls`).
+    tls_check: Option<TlsCheck>,
     bearer: Bearer,
     slots: Vec<Slot>,
     last_resolve: Option<Instant>,
@@ -319,6 +324,13 @@ impl Farm {
                 Some(tls)
             }
         };
+        let tls_check = match &config.tls_ca {
+            None => None,
+            Some(ca) => Some(TlsCheck::new(
+                ca,
+                config.tls_cert.as_deref().zip(config.tls_key.as_deref()),
+            )?),
+        };
         let bearer = Bearer(
             config
                 .token
@@ -337,6 +349,7 @@ impl Farm {
             rt,
             config,
             tls,
+            tls_check,
             bearer,
             slots: Vec::new(),
             last_resolve: None,
@@ -400,7 +413,16 @@ impl Farm {
     }
 
     fn new_slot(&self, name: &str, addr: SocketAddr) -> Result<Slot, EvalError> {
-        let host = name.rsplit_once(':').map_or(name, |(h, _)| h).to_string();
+        let host = name.rsplit_once(':').map_or(name, |(h, _)| h);
+        let host = host
+            .strip_prefix('[')
+            .and_then(|h| h.strip_suffix(']'))
+            .unwrap_or(host);
+        let domain = self
+            .config
+            .tls_domain
+            .clone()
+            .unwrap_or_else(|| host.to_string());
         let scheme = if self.tls.is_some() { "https" } else { "http" };
         let mut endpoint = Endpoint::from_shared(format!("{scheme}://{addr}"))
             .map_err(|e| EvalError::Config(format!("worker {name}: {e}")))?
@@ -409,13 +431,8 @@ impl Farm {
             .http2_keep_alive_interval(Duration::from_secs(10))
             .keep_alive_timeout(Duration::from_secs(20));
         if let Some(tls) = &self.tls {
-            let domain = self
-                .config
-                .tls_domain
-                .clone()
-                .unwrap_or_else(|| host.clone());
             endpoint = endpoint
-                .tls_config(tls.clone().domain_name(domain))
+                .tls_config(tls.clone().domain_name(domain.clone()))
                 .map_err(|e| EvalError::Config(format!("worker {name}: TLS: {e}")))?;
         }
         // Entering the runtime: a lazy channel spawns its connection task.
@@ -432,6 +449,7 @@ impl Farm {
         Ok(Slot {
             name: name.to_string(),
             addr,
+            domain,
             client,
             state: State::Probe,
             failures_in_row: 0,
@@ -466,6 +484,8 @@ impl Farm {
             let tx = self.probe_tx.clone();
             let timeout = self.config.connect_timeout;
             let label = slot.label();
+            let tls_check = self.tls_check.clone();
+            let (addr, domain) = (slot.addr, slot.domain.clone());
             self.rt.spawn(async move {
                 let hello = wire::HelloRequest {
                     protocol_version: proto::PROTOCOL_VERSION,
@@ -476,7 +496,26 @@ impl Farm {
                 req.set_timeout(timeout);
                 let result = match tokio::time::timeout(timeout, client.hello(req)).await {
                     Err(_) => Err(format!("handshake timed out after {timeout:?}")),
-                    Ok(Err(status)) => Err(status_text(&status)),
+                    Ok(Err(status)) => {
+                        let mut text = status_text(&status);
+                        if is_transport(&status) {
+                            match &tls_check {
+                                Some(check) => {
+                                    if let Some(why) = check.diagnose(addr, &domain, timeout).await
+                                    {
+                                        text = format!("{text} ({why})");
+                                    }
+                                }
+                                None if text.contains("h2 protocol error") => {
+                                    text.push_str(
+                                        " (a TLS worker? then give --tls-ca, the CA that signed its certificate)",
+                                    );
+                                }
+                                None => {}
+                            }
+                        }
+                        Err(text)
+                    }
                     Ok(Ok(reply)) => match WorkerInfo::try_from(reply.into_inner()) {
                         Err(e) => Err(format!("bad handshake reply: {e}")),
                         Ok(info) => check_peer(
@@ -1007,9 +1046,29 @@ impl Farm {
     }
 }
 
-/// A status as one line: code and message.
+/// A status as one line: code, message and the chain of errors under it
+/// (a refused TLS handshake is "transport error" on top, its cause below).
 fn status_text(s: &tonic::Status) -> String {
-    format!("{:?}: {}", s.code(), s.message())
+    let mut text = format!("{:?}: {}", s.code(), s.message());
+    let mut source = std::error::Error::source(s);
+    while let Some(e) = source {
+        let e_text = e.to_string();
+        if !text.contains(&e_text) {
+            text.push_str(": ");
+            text.push_str(&e_text);
+        }
+        source = e.source();
+    }
+    text
+}
+
+/// A failure of the connection rather than an answer of the worker.
+fn is_transport(s: &tonic::Status) -> bool {
+    use tonic::Code;
+    matches!(
+        s.code(),
+        Code::Unavailable | Code::Unknown | Code::Cancelled | Code::Internal
+    ) || std::error::Error::source(s).is_some()
 }
 
 fn classify(s: &tonic::Status) -> Failure {

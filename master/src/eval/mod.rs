@@ -23,6 +23,7 @@
 
 mod farm;
 mod local;
+mod tls_check;
 
 use std::sync::Arc;
 use std::time::Duration;
