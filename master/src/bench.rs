@@ -15,12 +15,19 @@
 //!   quadratic.
 //! - `neat_ms_per_generation`: NEAT (`tolman` preset, population 500) ask +
 //!   tell CPU time per generation, with random fitness.
+//! - `us_prepare_epochs`: CPU time to prepare the K = 16 epochs of a job
+//!   (each worker does it once per batch, the in-process pool once per job).
 //! - with `--workers`: evaluations/s of the in-process pool
 //!   (`local_evals_per_s`, all local cores) and of the farm on the given
-//!   workers (`cluster_evals_per_s`) on the same ESN-100 jobs, and
-//!   `cluster_efficiency = cluster / local`; on workers running on this
-//!   machine it is the fraction of in-process throughput the farm keeps
-//!   (1 = no overhead).
+//!   workers (`cluster_evals_per_s`) on the same ESN-100 jobs (200 genomes
+//!   drawn as at `σ0`), and `cluster_efficiency = cluster / local`; on
+//!   workers running on this machine it is the fraction of in-process
+//!   throughput the farm keeps (1 = no overhead). The two are measured in
+//!   alternating rounds (in-process, farm, in-process, ...) so that the
+//!   machine's other load weighs on both alike. `cluster_workloads` gives
+//!   the same for smaller and cheaper jobs: a CMA-ES generation of ESN-100
+//!   (λ = 19 genomes), and 200 genomes on K = 4 epochs (a quarter of the
+//!   compute per evaluation, as a faster simulator would give).
 //!
 //! Times are CPU time of the measuring thread (`/proc/thread-self/schedstat`
 //! on Linux, wall time elsewhere) so that a loaded machine inflates them
@@ -106,6 +113,8 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     println!("cma-es (n = 200): {cma:.2} us/eval (ask + tell, CPU)");
     let neat_ms = neat_generation(args.seconds.min(4.0))?;
     println!("neat (population 500): {neat_ms:.2} ms/generation (ask + tell, CPU)");
+    let prepare_us = prepare_epochs(args.seconds.min(1.0))?;
+    println!("preparing a job's 16 epochs: {prepare_us:.1} us (CPU)");
     let mut out = json!({
         "machine": machine(),
         "isa": format!("{isa:?}"),
@@ -115,16 +124,54 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         "us_per_eval_sigma0": us_sigma0,
         "cma_overhead_us_per_eval": round(cma),
         "neat_ms_per_generation": round(neat_ms),
+        "us_prepare_epochs": round(prepare_us),
     });
     if !args.cluster.workers.is_empty() {
-        let (local, cluster) = cluster_throughput(&args.cluster, args.seconds)?;
+        let mut local = crate::cli::evaluator(&ClusterArgs {
+            workers: Vec::new(),
+            ..args.cluster.clone()
+        })?;
+        let mut farm = crate::cli::evaluator(&args.cluster)?;
         println!(
-            "esn100 throughput: in-process {local:.0} evals/s, farm {cluster:.0} evals/s, efficiency {:.3}",
-            cluster / local
+            "throughput, in-process ({}) against the farm ({}), alternating rounds:",
+            local.describe(),
+            farm.describe()
         );
-        out["local_evals_per_s"] = json!(round(local));
-        out["cluster_evals_per_s"] = json!(round(cluster));
-        out["cluster_efficiency"] = json!(round(cluster / local));
+        let mut workloads = serde_json::Map::new();
+        for (i, w) in Workload::ALL.iter().enumerate() {
+            let t = w.measure(local.as_mut(), farm.as_mut(), args.seconds)?;
+            println!(
+                "  {:<34} in-process {:>7.0} evals/s, farm {:>7.0} evals/s, efficiency {:.3} ({} jobs each, {:.2} ms of compute per job on one core)",
+                w.name,
+                t.local,
+                t.farm,
+                t.efficiency(),
+                t.jobs,
+                t.job_cpu_ms
+            );
+            if i == 0 {
+                out["local_evals_per_s"] = json!(round(t.local));
+                out["cluster_evals_per_s"] = json!(round(t.farm));
+                out["cluster_efficiency"] = json!(round(t.efficiency()));
+            }
+            workloads.insert(
+                w.name.into(),
+                json!({
+                    "local_evals_per_s": round(t.local),
+                    "cluster_evals_per_s": round(t.farm),
+                    "cluster_efficiency": round(t.efficiency()),
+                    "job_cpu_ms": round(t.job_cpu_ms),
+                }),
+            );
+        }
+        for s in farm.stats() {
+            println!("  {s}");
+        }
+        if let Some(l) = load_average() {
+            println!("  load average (1 min) at the end: {l:.2}");
+        }
+        out["cluster_workloads"] = serde_json::Value::Object(workloads);
+        out["load_average"] = json!(load_average());
     }
     if args.json {
         println!("{out}");
@@ -294,40 +341,150 @@ fn neat_generation(seconds: f64) -> Result<f64> {
     Ok(cpu as f64 / 1e6 / gens as f64)
 }
 
-/// ESN-100 evaluations/s, wall time, of the in-process pool and of the farm
-/// on `cluster.workers`, on the same jobs (generations of 200 genomes).
-fn cluster_throughput(cluster: &ClusterArgs, seconds: f64) -> Result<(f64, f64)> {
+/// CPU time to prepare the K = 16 epochs of a default ESN job, µs.
+fn prepare_epochs(seconds: f64) -> Result<f64> {
     let spec = ExperimentSpec::default();
-    let exp = Arc::new(Experiment::new(spec, SEED)?);
-    let genomes = genomes(&exp.spec().controller, 200);
-    let k = exp.spec().epoch.epochs as usize;
-    let job = |g: u64| EvalJob {
-        experiment: exp.clone(),
-        epochs: Arc::<[EpochDesc]>::from(epochs(exp.spec(), SEED, "bench", g, k)),
-        genomes: genomes.clone(),
-        generation: g,
-    };
-    let measure = |ev: &mut dyn Evaluator| -> Result<f64> {
-        // One warm-up job (connections, experiment upload, batch sizing).
-        ev.evaluate(&job(0))?;
+    let k = spec.epoch.epochs as usize;
+    let (mut cpu, mut jobs) = (0u64, 0u64);
+    while (cpu as f64) < seconds * 1e9 || jobs < 10 {
+        let descs = epochs(&spec, SEED, "bench-prepare", jobs, k);
+        let c0 = thread_cpu_ns();
+        std::hint::black_box(PreparedEpoch::all(&spec, &descs)?);
+        cpu += thread_cpu_ns().saturating_sub(c0);
+        jobs += 1;
+    }
+    Ok(cpu as f64 / 1e3 / jobs as f64)
+}
+
+/// The jobs the farm is measured on against the in-process pool.
+#[derive(Debug, Clone, Copy)]
+pub struct Workload {
+    /// Its name in the output.
+    pub name: &'static str,
+    /// Genomes per job.
+    pub genomes: usize,
+    /// Epochs per evaluation (K).
+    pub epochs: u32,
+}
+
+impl Workload {
+    /// The default ESN-100 experiment, 200 `σ0` genomes per job (the first
+    /// is the headline `cluster_efficiency`); a CMA-ES generation (λ = 19
+    /// at n = 200); 200 genomes on K = 4 (a quarter of the compute).
+    pub const ALL: [Workload; 3] = [
+        Workload {
+            name: "esn100, 200 genomes/job",
+            genomes: 200,
+            epochs: 16,
+        },
+        Workload {
+            name: "esn100, 19 genomes/job (cma-es)",
+            genomes: 19,
+            epochs: 16,
+        },
+        Workload {
+            name: "esn100 K=4, 200 genomes/job",
+            genomes: 200,
+            epochs: 4,
+        },
+    ];
+
+    /// Alternate rounds of in-process and farm evaluation, `seconds` of
+    /// wall time in all for each.
+    pub fn measure(
+        &self,
+        local: &mut dyn Evaluator,
+        farm: &mut dyn Evaluator,
+        seconds: f64,
+    ) -> Result<Throughput> {
+        let mut spec = ExperimentSpec::default();
+        spec.epoch.epochs = self.epochs;
+        let exp = Arc::new(Experiment::new(spec, SEED)?);
+        let genomes = genomes(&exp.spec().controller, self.genomes);
+        let k = self.epochs as usize;
+        let job = |g: u64| EvalJob {
+            experiment: exp.clone(),
+            epochs: Arc::<[EpochDesc]>::from(epochs(exp.spec(), SEED, "bench", g, k)),
+            genomes: genomes.clone(),
+            generation: g,
+        };
+        Ok(alternate(local, farm, job, seconds, 8)?)
+    }
+}
+
+/// Throughputs measured in alternating rounds.
+#[derive(Debug, Clone, Copy)]
+pub struct Throughput {
+    /// In-process evaluations/s (wall time).
+    pub local: f64,
+    /// Farm evaluations/s (wall time).
+    pub farm: f64,
+    /// Jobs each evaluator ran (after its warm-up).
+    pub jobs: u64,
+    /// About the compute of one job on one core, ms: in-process wall time
+    /// per job times the machine's cores.
+    pub job_cpu_ms: f64,
+}
+
+impl Throughput {
+    /// farm / in-process.
+    pub fn efficiency(&self) -> f64 {
+        self.farm / self.local
+    }
+}
+
+/// Evaluate `job(1), job(2), ...` on `a` and `b` in `rounds` alternating
+/// rounds of `seconds / rounds` each (after one warm-up job on each:
+/// connections, experiment upload, batch sizing); evaluations/s of each.
+/// Both see the same jobs, so the same work.
+pub fn alternate(
+    a: &mut dyn Evaluator,
+    b: &mut dyn Evaluator,
+    job: impl Fn(u64) -> EvalJob,
+    seconds: f64,
+    rounds: u32,
+) -> Result<Throughput, crate::eval::EvalError> {
+    a.evaluate(&job(0))?;
+    b.evaluate(&job(0))?;
+    let per_round = seconds / f64::from(rounds.max(1));
+    let (mut ta, mut tb) = (0f64, 0f64);
+    let (mut na, mut nb) = (0u64, 0u64);
+    let (mut ja, mut jb) = (0u64, 0u64);
+    let mut g = 1u64;
+    for _ in 0..rounds.max(1) {
+        let first = g;
         let start = Instant::now();
-        let (mut evals, mut g) = (0u64, 1u64);
-        while start.elapsed().as_secs_f64() < seconds || g < 3 {
-            evals += ev.evaluate(&job(g))?.len() as u64;
+        while start.elapsed().as_secs_f64() < per_round || g == first {
+            na += a.evaluate(&job(g))?.len() as u64;
             g += 1;
+            ja += 1;
         }
-        Ok(evals as f64 / start.elapsed().as_secs_f64())
-    };
-    let local_args = ClusterArgs {
-        workers: Vec::new(),
-        ..cluster.clone()
-    };
-    let mut local = crate::cli::evaluator(&local_args)?;
-    let local_rate = measure(local.as_mut())?;
-    drop(local);
-    let mut farm = crate::cli::evaluator(cluster)?;
-    let farm_rate = measure(farm.as_mut())?;
-    Ok((local_rate, farm_rate))
+        ta += start.elapsed().as_secs_f64();
+        // The same jobs on the other evaluator.
+        let start = Instant::now();
+        for h in first..g {
+            nb += b.evaluate(&job(h))?.len() as u64;
+            jb += 1;
+        }
+        tb += start.elapsed().as_secs_f64();
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
+    Ok(Throughput {
+        local: na as f64 / ta,
+        farm: nb as f64 / tb,
+        jobs: ja.min(jb),
+        job_cpu_ms: ta / ja.max(1) as f64 * cores * 1e3,
+    })
+}
+
+/// The 1-minute load average (Linux), for the record beside the figures.
+pub fn load_average() -> Option<f64> {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
 }
 
 /// CPU model and core count (Linux), for the record.

@@ -87,6 +87,11 @@ pub struct ClusterArgs {
     /// Give up when no worker has served for this long (seconds).
     #[arg(long, default_value_t = 60)]
     pub worker_wait: u64,
+    /// Re-resolve the worker names this often (seconds): addresses that
+    /// appear join as new workers, those that vanish leave.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
+    #[serde(default)]
+    pub resolve_every: u64,
     /// A file holding the shared worker token.
     #[arg(long)]
     pub token_file: Option<PathBuf>,
@@ -288,6 +293,7 @@ pub fn evaluator(cluster: &ClusterArgs) -> Result<Box<dyn Evaluator>> {
     let config = crate::eval::FarmConfig {
         workers: cluster.workers.clone(),
         worker_wait: Duration::from_secs(cluster.worker_wait),
+        resolve_every: Duration::from_secs(cluster.resolve_every.max(1)),
         token,
         tls_ca: cluster.tls_ca.clone(),
         tls_cert: cluster.tls_cert.clone(),

@@ -80,3 +80,83 @@ impl ExperimentCache {
         self.len() == 0
     }
 }
+
+/// The epochs of the last few jobs, prepared (mazes and noise tables): the
+/// batches of one generation carry the same epochs, so a worker prepares
+/// them once per generation rather than once per batch.
+#[derive(Debug)]
+pub struct PreparedCache {
+    capacity: usize,
+    entries: Mutex<std::collections::VecDeque<PreparedEntry>>,
+}
+
+type PreparedEntry = (
+    ExperimentHash,
+    Vec<common::EpochDesc>,
+    Arc<Vec<common::PreparedEpoch>>,
+);
+
+impl PreparedCache {
+    /// Keeps the `capacity` (at least 1) most recently used epoch sets.
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            capacity: capacity.max(1),
+            entries: Mutex::new(std::collections::VecDeque::new()),
+        }
+    }
+
+    /// The prepared `epochs` of experiment `hash`, from the cache or
+    /// prepared now (outside the lock) and kept.
+    pub fn get_or_prepare(
+        &self,
+        hash: ExperimentHash,
+        exp: &Experiment,
+        epochs: &[common::EpochDesc],
+    ) -> Result<Arc<Vec<common::PreparedEpoch>>, common::EvalError> {
+        let lock = || self.entries.lock().unwrap_or_else(|p| p.into_inner());
+        {
+            let mut entries = lock();
+            if let Some(i) = entries
+                .iter()
+                .position(|(h, e, _)| *h == hash && e.as_slice() == epochs)
+            {
+                let entry = entries.remove(i).expect("index in range");
+                let prepared = entry.2.clone();
+                entries.push_front(entry);
+                return Ok(prepared);
+            }
+        }
+        let prepared = Arc::new(
+            common::PreparedEpoch::all(exp.spec(), epochs).map_err(common::EvalError::from)?,
+        );
+        let mut entries = lock();
+        entries.push_front((hash, epochs.to_vec(), prepared.clone()));
+        entries.truncate(self.capacity);
+        Ok(prepared)
+    }
+}
+
+#[cfg(test)]
+mod prepared_tests {
+    use super::*;
+
+    #[test]
+    fn the_same_epochs_are_prepared_once_and_equal_a_fresh_preparation() {
+        let spec = common::ExperimentSpec::default();
+        let exp = Experiment::new(spec.clone(), 1).expect("experiment");
+        let hash = ExperimentHash::of(&exp);
+        let a = common::epoch::epochs(&spec, 1, "t", 0, 3);
+        let b = common::epoch::epochs(&spec, 1, "t", 1, 3);
+        let cache = PreparedCache::new(2);
+        let first = cache.get_or_prepare(hash, &exp, &a).expect("prepare");
+        let again = cache.get_or_prepare(hash, &exp, &a).expect("cached");
+        assert!(Arc::ptr_eq(&first, &again));
+        assert_eq!(
+            *first,
+            common::PreparedEpoch::all(&spec, &a).expect("fresh")
+        );
+        let other = cache.get_or_prepare(hash, &exp, &b).expect("prepare");
+        assert!(!Arc::ptr_eq(&first, &other));
+        assert_ne!(*first, *other);
+    }
+}

@@ -10,7 +10,7 @@ use proto::wire;
 use rayon::prelude::*;
 use tonic::{Request, Response, Status};
 
-use crate::cache::ExperimentCache;
+use crate::cache::{ExperimentCache, PreparedCache};
 use crate::pool::CpuPool;
 
 /// The evaluator service's state, shared by all connections.
@@ -24,6 +24,7 @@ struct Inner {
     info: WorkerInfo,
     pool: CpuPool,
     cache: ExperimentCache,
+    prepared: PreparedCache,
     in_flight: Arc<AtomicUsize>,
 }
 
@@ -53,6 +54,7 @@ impl EvaluatorService {
                 info,
                 pool,
                 cache: ExperimentCache::new(cache_capacity),
+                prepared: PreparedCache::new(4),
                 in_flight: Arc::new(AtomicUsize::new(0)),
             }),
         }
@@ -70,23 +72,23 @@ impl EvaluatorService {
 }
 
 /// Evaluate `genomes` of a batch in parallel on the current rayon pool,
-/// results in genome order. The epochs are prepared once for the batch;
-/// a genome's result depends only on itself.
+/// results in genome order, on epochs prepared once (for every batch of
+/// the generation: see [`PreparedCache`]); a genome's result depends only
+/// on itself.
 fn evaluate_parallel(
     exp: &Experiment,
-    epochs: &[common::EpochDesc],
+    prepared: &[common::PreparedEpoch],
     genomes: &[common::Genome],
 ) -> Result<Vec<GenomeEval>, common::EvalError> {
-    if epochs.is_empty() {
+    if prepared.is_empty() {
         return Err(common::EvalError::NoEpochs);
     }
-    let prepared = common::PreparedEpoch::all(exp.spec(), epochs)?;
     let per_genome: Vec<Result<Vec<GenomeEval>, common::EvalError>> = genomes
         .par_iter()
         .with_max_len(1)
         .enumerate()
         .map(|(i, g)| {
-            common::eval::evaluate_prepared(exp, &prepared, std::slice::from_ref(g)).map_err(|e| {
+            common::eval::evaluate_prepared(exp, prepared, std::slice::from_ref(g)).map_err(|e| {
                 match e {
                     common::EvalError::Genome { source, .. } => {
                         common::EvalError::Genome { index: i, source }
@@ -125,15 +127,26 @@ fn handle(inner: &Inner, req: wire::EvaluateRequest) -> Result<Vec<GenomeEval>, 
             ))
         })?,
     };
-    req.check_against(&exp)
-        .map_err(|e| Status::invalid_argument(e.to_string()))?;
-    evaluate_parallel(&exp, &req.epochs, &req.genomes).map_err(|e| {
-        let field = match &e {
-            common::EvalError::Genome { index, .. } => format!("genomes[{index}]"),
-            common::EvalError::Epoch(_) | common::EvalError::NoEpochs => "epochs".to_string(),
-        };
-        Status::invalid_argument(format!("{field}: {e}"))
-    })
+    // No separate `req.check_against(&exp)`: it builds every genome's
+    // controller once more, serially, before the evaluation builds (and
+    // validates) it again in parallel; an invalid genome is reported by
+    // the evaluation, named `genomes[i]`, before any result is sent.
+    let prepared = if req.epochs.is_empty() {
+        Err(common::EvalError::NoEpochs)
+    } else {
+        inner
+            .prepared
+            .get_or_prepare(req.experiment.hash(), &exp, &req.epochs)
+    };
+    prepared
+        .and_then(|p| evaluate_parallel(&exp, &p, &req.genomes))
+        .map_err(|e| {
+            let field = match &e {
+                common::EvalError::Genome { index, .. } => format!("genomes[{index}]"),
+                common::EvalError::Epoch(_) | common::EvalError::NoEpochs => "epochs".to_string(),
+            };
+            Status::invalid_argument(format!("{field}: {e}"))
+        })
 }
 
 #[tonic::async_trait]

@@ -10,7 +10,15 @@
 //!   and re-admitted once its handshake succeeds again.
 //! - Batches are cut when a worker has room (at most
 //!   [`FarmConfig::max_in_flight`] requests each), sized from its measured
-//!   throughput to take about [`FarmConfig::target_batch`] of compute.
+//!   throughput: at most [`FarmConfig::target_batch`] of its compute, and
+//!   (guided self-scheduling) at most half its share, by cores, of the
+//!   genomes not yet sent, so that batches shrink towards the end of a job
+//!   and the workers finish together; at least [`FarmConfig::min_batch`]
+//!   of compute (and one genome per core).
+//! - The farm's network I/O runs on the calling thread (a current-thread
+//!   runtime driven while a job runs): no hand-over between threads on the
+//!   path of a request or an answer, and no thread of the master competing
+//!   with local workers for cores.
 //! - Every request has a deadline: `deadline_factor` times its expected
 //!   time, at least `min_deadline`. A failed or timed-out batch goes back to
 //!   the front of the queue and on to another worker.
@@ -42,6 +50,9 @@ use tracing::Instrument;
 use super::tls_check::TlsCheck;
 use super::{bitwise_difference, EvalError, EvalJob, Evaluator, WorkerStats};
 
+/// Added to twice a batch's expected time before it counts as a straggler.
+const STRAGGLER_MARGIN: Duration = Duration::from_millis(20);
+
 /// How the farm finds, talks to and schedules workers.
 #[derive(Debug, Clone)]
 pub struct FarmConfig {
@@ -62,9 +73,12 @@ pub struct FarmConfig {
     /// Name to verify in the workers' certificates (default: each worker's
     /// host name as configured).
     pub tls_domain: Option<String>,
-    /// Compute time a batch should take on its worker (default 100 ms; the
-    /// aim is 50-200 ms).
+    /// Longest compute time a batch should take on its worker (default
+    /// 100 ms; the aim is 50-200 ms for the bulk of a large job).
     pub target_batch: Duration,
+    /// Shortest compute time of a batch, from the worker's measured rate
+    /// (default 3 ms; the last batches of a job are this small).
+    pub min_batch: Duration,
     /// Requests in flight per worker (default 2).
     pub max_in_flight: usize,
     /// Shortest request deadline (default 10 s).
@@ -98,6 +112,7 @@ impl Default for FarmConfig {
             tls_key: None,
             tls_domain: None,
             target_batch: Duration::from_millis(100),
+            min_batch: Duration::from_millis(3),
             max_in_flight: 2,
             min_deadline: Duration::from_secs(10),
             deadline_factor: 10.0,
@@ -196,7 +211,12 @@ struct Slot {
     /// Genome evaluations per second of the whole worker (smoothed).
     rate: Option<f64>,
     in_flight: usize,
-    last_done: Option<Instant>,
+    /// Since when the worker has held work (`None`: nothing in flight), up
+    /// to the last answer already booked.
+    busy_mark: Option<Instant>,
+    /// Busy time and genomes answered over it (decaying), for `rate`.
+    busy_secs: f64,
+    busy_genomes: f64,
     last_error: String,
     stats: WorkerStats,
     latency_sum: Duration,
@@ -337,8 +357,8 @@ impl Farm {
                 .as_ref()
                 .and_then(|t| MetadataValue::try_from(format!("Bearer {t}")).ok()),
         );
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(1)
+        // Driven by the caller's thread in `block_on` (see the module doc).
+        let rt = tokio::runtime::Builder::new_current_thread()
             .thread_name("farm-io")
             .enable_all()
             .build()
@@ -457,7 +477,9 @@ impl Farm {
             knows: None,
             rate: None,
             in_flight: 0,
-            last_done: None,
+            busy_mark: None,
+            busy_secs: 0.0,
+            busy_genomes: 0.0,
             last_error: String::new(),
             stats: WorkerStats {
                 worker: label,
@@ -596,38 +618,36 @@ impl Farm {
         h
     }
 
-    /// Genomes per batch for `slot`: about `target_batch` of its compute,
-    /// but no more than the job's fair share per ready core (a small
-    /// generation is spread over every worker rather than sent whole).
-    fn batch_size(&self, slot: usize, remaining: usize, job_size: usize) -> usize {
+    /// Genomes per batch for `slot` when `remaining` genomes of the job
+    /// are not yet sent: at most `target_batch` of its compute and at most
+    /// half its share (by cores, among ready workers) of `remaining`; at
+    /// least `min_batch` of its compute and one genome per core.
+    fn batch_size(&self, slot: usize, remaining: usize) -> usize {
+        let cores_of = |s: &Slot| s.info.as_ref().map_or(1, |i| i.cores as usize).max(1);
         let ready_cores: usize = self
             .slots
             .iter()
             .filter(|s| s.state == State::Ready)
-            .map(|s| s.info.as_ref().map_or(1, |i| i.cores as usize).max(1))
+            .map(cores_of)
             .sum();
-        let share = job_size.div_ceil(ready_cores.max(1)).max(1);
-        let cores = self.slots[slot]
-            .info
-            .as_ref()
-            .map_or(1, |i| i.cores as usize)
-            .max(1);
-        self.batch_size_by_rate(slot, remaining).min(share * cores)
-    }
-
-    fn batch_size_by_rate(&self, slot: usize, remaining: usize) -> usize {
         let s = &self.slots[slot];
-        let cores = s.info.as_ref().map_or(1, |i| i.cores as usize).max(1);
+        let cores = cores_of(s);
+        let guided = (remaining * cores).div_ceil(2 * ready_cores.max(cores));
         let cap = s
             .info
             .as_ref()
-            .map_or(usize::MAX, |i| i.limits.max_genomes as usize);
+            .map_or(usize::MAX, |i| i.limits.max_genomes as usize)
+            .max(1);
         let n = match s.rate {
             // Unknown speed: one genome per core, a quick measurement.
             None => cores,
-            Some(rate) => (rate * self.config.target_batch.as_secs_f64()).round() as usize,
+            Some(rate) => {
+                let most = (rate * self.config.target_batch.as_secs_f64()).round() as usize;
+                let least = (rate * self.config.min_batch.as_secs_f64()).round() as usize;
+                guided.min(most).max(least).max(cores)
+            }
         };
-        n.clamp(1, cap.max(1)).min(remaining)
+        n.clamp(1, cap).min(remaining)
     }
 
     fn deadline_for(&self, slot: usize, genomes: usize) -> Duration {
@@ -672,6 +692,9 @@ impl Farm {
         );
         let deadline = self.deadline_for(slot, end - start);
         let s = &mut self.slots[slot];
+        if s.in_flight == 0 {
+            s.busy_mark = Some(Instant::now());
+        }
         s.in_flight += 1;
         if duplicate {
             s.stats.duplicates += 1;
@@ -731,16 +754,17 @@ impl Farm {
         s.stats.evaluations += genomes as u64;
         s.latency_sum += latency;
         s.stats.mean_latency = s.latency_sum / u32::try_from(s.stats.batches).unwrap_or(u32::MAX);
-        // Service time: since this attempt started or the previous answer,
-        // whichever is later (with two in flight, latency includes queueing).
-        let since = s.last_done.map_or(a.started, |t| t.max(a.started));
-        let service = (now - since).as_secs_f64().max(1e-4);
-        let rate = genomes as f64 / service;
-        s.rate = Some(match s.rate {
-            None => rate,
-            Some(old) => 0.7 * old + 0.3 * rate,
-        });
-        s.last_done = Some(now);
+        // Throughput over the time the worker held work (whatever the number
+        // in flight and their sizes), the older half forgotten every second.
+        let since = s.busy_mark.unwrap_or(a.started);
+        s.busy_secs += (now - since).as_secs_f64();
+        s.busy_genomes += genomes as f64;
+        s.busy_mark = (s.in_flight > 0).then_some(now);
+        if s.busy_secs > 1.0 {
+            s.busy_secs *= 0.5;
+            s.busy_genomes *= 0.5;
+        }
+        s.rate = Some(s.busy_genomes / s.busy_secs.max(1e-4));
     }
 
     /// Handle an answer that belongs to an earlier job (a late duplicate).
@@ -839,7 +863,7 @@ impl Farm {
                     continue;
                 }
                 if cursor < n {
-                    let size = self.batch_size(slot, n - cursor, n);
+                    let size = self.batch_size(slot, n - cursor);
                     batches.push(Batch {
                         start: cursor,
                         end: cursor + size,
@@ -863,20 +887,37 @@ impl Farm {
                     if a.job != job_id {
                         continue;
                     }
-                    // A straggler: out for longer than twice its expected
-                    // time (duplicating sooner wastes cores that are busy).
+                    // A straggler: out for longer than twice the time its
+                    // worker needs for everything it holds (a batch queued
+                    // behind another is not late), plus a margin for the
+                    // scheduler's noise (duplicating sooner wastes cores
+                    // that are busy, on a shared machine those of the
+                    // worker being duplicated).
                     let b = &batches[a.batch];
+                    let held: usize = self
+                        .attempts
+                        .values()
+                        .filter(|o| o.slot == a.slot)
+                        .map(|o| {
+                            let ob = if o.job == job_id {
+                                Some(&batches[o.batch])
+                            } else {
+                                None
+                            };
+                            ob.map_or(0, |ob| ob.end - ob.start)
+                        })
+                        .sum();
                     let expected = self.slots[a.slot]
                         .rate
                         .filter(|r| *r > 0.0)
                         .map_or(Duration::ZERO, |r| {
-                            Duration::from_secs_f64((b.end - b.start) as f64 / r)
+                            Duration::from_secs_f64(held.max(b.end - b.start) as f64 / r)
                         });
                     if a.job == job_id
                         && a.slot != slot
                         && b.done_by.is_none()
                         && !b.duplicated
-                        && a.started.elapsed() > expected * 2
+                        && a.started.elapsed() > expected * 2 + STRAGGLER_MARGIN
                         && oldest.is_none_or(|(t, _)| a.started < t)
                     {
                         oldest = Some((a.started, a.batch));
