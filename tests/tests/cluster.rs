@@ -39,6 +39,15 @@ fn local(jobs: &[EvalJob]) -> Vec<Vec<common::GenomeEval>> {
         .collect()
 }
 
+/// utime + stime of a process in clock ticks (Linux `/proc/PID/stat`).
+fn cpu_ticks(pid: u32) -> u64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    let after = stat.rsplit_once(')').map_or("", |(_, r)| r);
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let field = |i: usize| f.get(i).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
+    field(11) + field(12)
+}
+
 fn stats_of(farm: &Farm, w: &WorkerProc) -> master::eval::WorkerStats {
     farm.stats()
         .into_iter()
@@ -81,8 +90,8 @@ fn two_workers_give_the_in_process_results_and_the_one_worker_results() {
 
 #[test]
 fn sigkill_of_one_worker_mid_generation_changes_no_result() {
-    // Seconds of compute (about 0.6 ms per genome on one core of the
-    // reference machine): the kill 100 ms in lands mid-generation.
+    // A generation of 3000 genomes: many batches per worker, so that B is
+    // killed mid-generation (see the killer below).
     let exp = small_experiment(200, 16, 12);
     let warm = job(&exp, 0, 4);
     let big = job(&exp, 1, 3000);
@@ -93,8 +102,15 @@ fn sigkill_of_one_worker_mid_generation_changes_no_result() {
     let mut farm = Farm::connect(fast_config(vec![a.name(), b.name()])).expect("farm");
     farm.evaluate(&warm).expect("warm-up");
     let pid = b.pid();
+    // Kill B once it is computing the big job (its CPU time has grown by
+    // 30 ms since the warm-up), not after a fixed delay: however fast the
+    // simulation, the kill lands while B holds batches of it.
+    let before = cpu_ticks(pid);
     let killer = thread::spawn(move || {
-        thread::sleep(Duration::from_millis(150));
+        let start = std::time::Instant::now();
+        while cpu_ticks(pid) < before + 3 && start.elapsed() < Duration::from_secs(30) {
+            thread::sleep(Duration::from_millis(1));
+        }
         let _ = std::process::Command::new("kill")
             .args(["-KILL", &pid.to_string()])
             .status();
@@ -196,7 +212,12 @@ fn a_worker_started_mid_run_receives_work() {
     let listen = late_name.clone();
     let late = WorkerProc::start(worker_bin(), &["--threads", "1", "--listen", &listen]);
     let mut served = false;
-    for g in 1..60 {
+    // Generations until the late worker has served (its probe waits out a
+    // backoff of up to 300 ms first), at most 20 s of them.
+    let start = std::time::Instant::now();
+    let mut g = 0;
+    while start.elapsed() < Duration::from_secs(20) {
+        g += 1;
         let j = job(&exp, g, 8);
         let got = farm.evaluate(&j).expect("evaluation");
         assert_eq!(

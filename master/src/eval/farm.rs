@@ -14,7 +14,8 @@
 //!   (guided self-scheduling) at most half its share, by cores, of the
 //!   genomes not yet sent, so that batches shrink towards the end of a job
 //!   and the workers finish together; at least [`FarmConfig::min_batch`]
-//!   of compute (and one genome per core).
+//!   of compute (and one genome per core) unless that is more than its
+//!   share.
 //! - The farm's network I/O runs on the calling thread (a current-thread
 //!   runtime driven while a job runs): no hand-over between threads on the
 //!   path of a request or an answer, and no thread of the master competing
@@ -621,7 +622,8 @@ impl Farm {
     /// Genomes per batch for `slot` when `remaining` genomes of the job
     /// are not yet sent: at most `target_batch` of its compute and at most
     /// half its share (by cores, among ready workers) of `remaining`; at
-    /// least `min_batch` of its compute and one genome per core.
+    /// least `min_batch` of its compute and one genome per core, but never
+    /// more than its share.
     fn batch_size(&self, slot: usize, remaining: usize) -> usize {
         let cores_of = |s: &Slot| s.info.as_ref().map_or(1, |i| i.cores as usize).max(1);
         let ready_cores: usize = self
@@ -632,7 +634,9 @@ impl Farm {
             .sum();
         let s = &self.slots[slot];
         let cores = cores_of(s);
-        let guided = (remaining * cores).div_ceil(2 * ready_cores.max(cores));
+        // This worker's share by cores of what is left, and half of it.
+        let share = (remaining * cores).div_ceil(ready_cores.max(cores));
+        let guided = share.div_ceil(2);
         let cap = s
             .info
             .as_ref()
@@ -644,7 +648,9 @@ impl Farm {
             Some(rate) => {
                 let most = (rate * self.config.target_batch.as_secs_f64()).round() as usize;
                 let least = (rate * self.config.min_batch.as_secs_f64()).round() as usize;
-                guided.min(most).max(least).max(cores)
+                // The floor never exceeds the share: a fast worker must not
+                // take a small job whole while others wait.
+                guided.min(most).max(least.min(share)).max(cores.min(share))
             }
         };
         n.clamp(1, cap).min(remaining)
