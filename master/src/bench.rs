@@ -141,13 +141,13 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         for (i, w) in Workload::ALL.iter().enumerate() {
             let t = w.measure(local.as_mut(), farm.as_mut(), args.seconds)?;
             println!(
-                "  {:<34} in-process {:>7.0} evals/s, farm {:>7.0} evals/s, efficiency {:.3} ({} jobs each, {:.2} ms of compute per job on one core)",
+                "  {:<34} in-process {:>7.0} evals/s, farm {:>7.0} evals/s, efficiency {:.3} ({} jobs each, {:.2} ms per in-process job)",
                 w.name,
                 t.local,
                 t.farm,
                 t.efficiency(),
                 t.jobs,
-                t.job_cpu_ms
+                t.local_job_ms
             );
             if i == 0 {
                 out["local_evals_per_s"] = json!(round(t.local));
@@ -160,7 +160,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                     "local_evals_per_s": round(t.local),
                     "cluster_evals_per_s": round(t.farm),
                     "cluster_efficiency": round(t.efficiency()),
-                    "job_cpu_ms": round(t.job_cpu_ms),
+                    "local_job_ms": round(t.local_job_ms),
                 }),
             );
         }
@@ -421,9 +421,8 @@ pub struct Throughput {
     pub farm: f64,
     /// Jobs each evaluator ran (after its warm-up).
     pub jobs: u64,
-    /// About the compute of one job on one core, ms: in-process wall time
-    /// per job times the machine's cores.
-    pub job_cpu_ms: f64,
+    /// Wall time of one in-process job, ms.
+    pub local_job_ms: f64,
 }
 
 impl Throughput {
@@ -468,12 +467,11 @@ pub fn alternate(
         }
         tb += start.elapsed().as_secs_f64();
     }
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
     Ok(Throughput {
         local: na as f64 / ta,
         farm: nb as f64 / tb,
         jobs: ja.min(jb),
-        job_cpu_ms: ta / ja.max(1) as f64 * cores * 1e3,
+        local_job_ms: ta / ja.max(1) as f64 * 1e3,
     })
 }
 
