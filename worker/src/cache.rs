@@ -83,18 +83,20 @@ impl ExperimentCache {
 
 /// The epochs of the last few jobs, prepared (mazes and noise tables): the
 /// batches of one generation carry the same epochs, so a worker prepares
-/// them once per generation rather than once per batch.
+/// them once per generation rather than once per batch. Batches of one
+/// generation that arrive together wait for the first one's preparation
+/// instead of repeating it.
 #[derive(Debug)]
 pub struct PreparedCache {
     capacity: usize,
     entries: Mutex<std::collections::VecDeque<PreparedEntry>>,
 }
 
-type PreparedEntry = (
-    ExperimentHash,
-    Vec<common::EpochDesc>,
-    Arc<Vec<common::PreparedEpoch>>,
-);
+/// `None` in the cell: the preparation failed (each caller then prepares
+/// again to get its own error).
+type PreparedCell = Arc<std::sync::OnceLock<Option<Arc<Vec<common::PreparedEpoch>>>>>;
+
+type PreparedEntry = (ExperimentHash, Vec<common::EpochDesc>, PreparedCell);
 
 impl PreparedCache {
     /// Keeps the `capacity` (at least 1) most recently used epoch sets.
@@ -113,26 +115,26 @@ impl PreparedCache {
         exp: &Experiment,
         epochs: &[common::EpochDesc],
     ) -> Result<Arc<Vec<common::PreparedEpoch>>, common::EvalError> {
-        let lock = || self.entries.lock().unwrap_or_else(|p| p.into_inner());
-        {
-            let mut entries = lock();
-            if let Some(i) = entries
+        let prepare =
+            || common::PreparedEpoch::all(exp.spec(), epochs).map_err(common::EvalError::from);
+        let cell = {
+            let mut entries = self.entries.lock().unwrap_or_else(|p| p.into_inner());
+            let found = entries
                 .iter()
-                .position(|(h, e, _)| *h == hash && e.as_slice() == epochs)
-            {
-                let entry = entries.remove(i).expect("index in range");
-                let prepared = entry.2.clone();
-                entries.push_front(entry);
-                return Ok(prepared);
-            }
+                .position(|(h, e, _)| *h == hash && e.as_slice() == epochs);
+            let entry = match found {
+                Some(i) => entries.remove(i).expect("index in range"),
+                None => (hash, epochs.to_vec(), PreparedCell::default()),
+            };
+            let cell = entry.2.clone();
+            entries.push_front(entry);
+            entries.truncate(self.capacity);
+            cell
+        };
+        match cell.get_or_init(|| prepare().ok().map(Arc::new)) {
+            Some(prepared) => Ok(prepared.clone()),
+            None => prepare().map(Arc::new),
         }
-        let prepared = Arc::new(
-            common::PreparedEpoch::all(exp.spec(), epochs).map_err(common::EvalError::from)?,
-        );
-        let mut entries = lock();
-        entries.push_front((hash, epochs.to_vec(), prepared.clone()));
-        entries.truncate(self.capacity);
-        Ok(prepared)
     }
 }
 

@@ -529,9 +529,13 @@ impl Farm {
                                         text = format!("{text} ({why})");
                                     }
                                 }
-                                None if text.contains("h2 protocol error") => {
+                                // The connection was made, then broken: a
+                                // plaintext master talking to a TLS worker
+                                // ends so (an HTTP/2 protocol error or a
+                                // broken pipe, as it happens).
+                                None if !text.contains("tcp connect error") => {
                                     text.push_str(
-                                        " (a TLS worker? then give --tls-ca, the CA that signed its certificate)",
+                                        " (if the worker uses TLS, give --tls-ca, the CA that signed its certificate)",
                                     );
                                 }
                                 None => {}
