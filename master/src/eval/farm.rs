@@ -10,7 +10,16 @@
 //!   and re-admitted once its handshake succeeds again.
 //! - Batches are cut when a worker has room (at most
 //!   [`FarmConfig::max_in_flight`] requests each), sized from its measured
-//!   throughput to take about [`FarmConfig::target_batch`] of compute.
+//!   throughput: at most [`FarmConfig::target_batch`] of its compute, and
+//!   (guided self-scheduling) at most half its share, by cores, of the
+//!   genomes not yet sent, so that batches shrink towards the end of a job
+//!   and the workers finish together; at least [`FarmConfig::min_batch`]
+//!   of compute (and one genome per core) unless that is more than its
+//!   share.
+//! - The farm's network I/O runs on the calling thread (a current-thread
+//!   runtime driven while a job runs): no hand-over between threads on the
+//!   path of a request or an answer, and no thread of the master competing
+//!   with local workers for cores.
 //! - Every request has a deadline: `deadline_factor` times its expected
 //!   time, at least `min_deadline`. A failed or timed-out batch goes back to
 //!   the front of the queue and on to another worker.
@@ -39,7 +48,11 @@ use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint, Identity};
 use tracing::Instrument;
 
+use super::tls_check::TlsCheck;
 use super::{bitwise_difference, EvalError, EvalJob, Evaluator, WorkerStats};
+
+/// Added to twice a batch's expected time before it counts as a straggler.
+const STRAGGLER_MARGIN: Duration = Duration::from_millis(20);
 
 /// How the farm finds, talks to and schedules workers.
 #[derive(Debug, Clone)]
@@ -61,9 +74,12 @@ pub struct FarmConfig {
     /// Name to verify in the workers' certificates (default: each worker's
     /// host name as configured).
     pub tls_domain: Option<String>,
-    /// Compute time a batch should take on its worker (default 100 ms; the
-    /// aim is 50-200 ms).
+    /// Longest compute time a batch should take on its worker (default
+    /// 100 ms; the aim is 50-200 ms for the bulk of a large job).
     pub target_batch: Duration,
+    /// Shortest compute time of a batch, from the worker's measured rate
+    /// (default 3 ms; the last batches of a job are this small).
+    pub min_batch: Duration,
     /// Requests in flight per worker (default 2).
     pub max_in_flight: usize,
     /// Shortest request deadline (default 10 s).
@@ -97,6 +113,7 @@ impl Default for FarmConfig {
             tls_key: None,
             tls_domain: None,
             target_batch: Duration::from_millis(100),
+            min_batch: Duration::from_millis(3),
             max_in_flight: 2,
             min_deadline: Duration::from_secs(10),
             deadline_factor: 10.0,
@@ -185,6 +202,8 @@ enum State {
 struct Slot {
     name: String,
     addr: SocketAddr,
+    /// The name its TLS certificate must carry.
+    domain: String,
     client: Client,
     state: State,
     failures_in_row: u32,
@@ -193,7 +212,12 @@ struct Slot {
     /// Genome evaluations per second of the whole worker (smoothed).
     rate: Option<f64>,
     in_flight: usize,
-    last_done: Option<Instant>,
+    /// Since when the worker has held work (`None`: nothing in flight), up
+    /// to the last answer already booked.
+    busy_mark: Option<Instant>,
+    /// Busy time and genomes answered over it (decaying), for `rate`.
+    busy_secs: f64,
+    busy_genomes: f64,
     last_error: String,
     stats: WorkerStats,
     latency_sum: Duration,
@@ -281,6 +305,8 @@ pub struct Farm {
     rt: tokio::runtime::Runtime,
     config: FarmConfig,
     tls: Option<ClientTlsConfig>,
+    /// Explains refused TLS handshakes (the same certificates as `tls`).
+    tls_check: Option<TlsCheck>,
     bearer: Bearer,
     slots: Vec<Slot>,
     last_resolve: Option<Instant>,
@@ -319,14 +345,21 @@ impl Farm {
                 Some(tls)
             }
         };
+        let tls_check = match &config.tls_ca {
+            None => None,
+            Some(ca) => Some(TlsCheck::new(
+                ca,
+                config.tls_cert.as_deref().zip(config.tls_key.as_deref()),
+            )?),
+        };
         let bearer = Bearer(
             config
                 .token
                 .as_ref()
                 .and_then(|t| MetadataValue::try_from(format!("Bearer {t}")).ok()),
         );
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(1)
+        // Driven by the caller's thread in `block_on` (see the module doc).
+        let rt = tokio::runtime::Builder::new_current_thread()
             .thread_name("farm-io")
             .enable_all()
             .build()
@@ -337,6 +370,7 @@ impl Farm {
             rt,
             config,
             tls,
+            tls_check,
             bearer,
             slots: Vec::new(),
             last_resolve: None,
@@ -400,7 +434,16 @@ impl Farm {
     }
 
     fn new_slot(&self, name: &str, addr: SocketAddr) -> Result<Slot, EvalError> {
-        let host = name.rsplit_once(':').map_or(name, |(h, _)| h).to_string();
+        let host = name.rsplit_once(':').map_or(name, |(h, _)| h);
+        let host = host
+            .strip_prefix('[')
+            .and_then(|h| h.strip_suffix(']'))
+            .unwrap_or(host);
+        let domain = self
+            .config
+            .tls_domain
+            .clone()
+            .unwrap_or_else(|| host.to_string());
         let scheme = if self.tls.is_some() { "https" } else { "http" };
         let mut endpoint = Endpoint::from_shared(format!("{scheme}://{addr}"))
             .map_err(|e| EvalError::Config(format!("worker {name}: {e}")))?
@@ -409,13 +452,8 @@ impl Farm {
             .http2_keep_alive_interval(Duration::from_secs(10))
             .keep_alive_timeout(Duration::from_secs(20));
         if let Some(tls) = &self.tls {
-            let domain = self
-                .config
-                .tls_domain
-                .clone()
-                .unwrap_or_else(|| host.clone());
             endpoint = endpoint
-                .tls_config(tls.clone().domain_name(domain))
+                .tls_config(tls.clone().domain_name(domain.clone()))
                 .map_err(|e| EvalError::Config(format!("worker {name}: TLS: {e}")))?;
         }
         // Entering the runtime: a lazy channel spawns its connection task.
@@ -432,6 +470,7 @@ impl Farm {
         Ok(Slot {
             name: name.to_string(),
             addr,
+            domain,
             client,
             state: State::Probe,
             failures_in_row: 0,
@@ -439,7 +478,9 @@ impl Farm {
             knows: None,
             rate: None,
             in_flight: 0,
-            last_done: None,
+            busy_mark: None,
+            busy_secs: 0.0,
+            busy_genomes: 0.0,
             last_error: String::new(),
             stats: WorkerStats {
                 worker: label,
@@ -466,6 +507,8 @@ impl Farm {
             let tx = self.probe_tx.clone();
             let timeout = self.config.connect_timeout;
             let label = slot.label();
+            let tls_check = self.tls_check.clone();
+            let (addr, domain) = (slot.addr, slot.domain.clone());
             self.rt.spawn(async move {
                 let hello = wire::HelloRequest {
                     protocol_version: proto::PROTOCOL_VERSION,
@@ -476,7 +519,30 @@ impl Farm {
                 req.set_timeout(timeout);
                 let result = match tokio::time::timeout(timeout, client.hello(req)).await {
                     Err(_) => Err(format!("handshake timed out after {timeout:?}")),
-                    Ok(Err(status)) => Err(status_text(&status)),
+                    Ok(Err(status)) => {
+                        let mut text = status_text(&status);
+                        if is_transport(&status) {
+                            match &tls_check {
+                                Some(check) => {
+                                    if let Some(why) = check.diagnose(addr, &domain, timeout).await
+                                    {
+                                        text = format!("{text} ({why})");
+                                    }
+                                }
+                                // The connection was made, then broken: a
+                                // plaintext master talking to a TLS worker
+                                // ends so (an HTTP/2 protocol error or a
+                                // broken pipe, as it happens).
+                                None if !text.contains("tcp connect error") => {
+                                    text.push_str(
+                                        " (if the worker uses TLS, give --tls-ca, the CA that signed its certificate)",
+                                    );
+                                }
+                                None => {}
+                            }
+                        }
+                        Err(text)
+                    }
                     Ok(Ok(reply)) => match WorkerInfo::try_from(reply.into_inner()) {
                         Err(e) => Err(format!("bad handshake reply: {e}")),
                         Ok(info) => check_peer(
@@ -557,38 +623,41 @@ impl Farm {
         h
     }
 
-    /// Genomes per batch for `slot`: about `target_batch` of its compute,
-    /// but no more than the job's fair share per ready core (a small
-    /// generation is spread over every worker rather than sent whole).
-    fn batch_size(&self, slot: usize, remaining: usize, job_size: usize) -> usize {
+    /// Genomes per batch for `slot` when `remaining` genomes of the job
+    /// are not yet sent: at most `target_batch` of its compute and at most
+    /// half its share (by cores, among ready workers) of `remaining`; at
+    /// least `min_batch` of its compute and one genome per core, but never
+    /// more than its share.
+    fn batch_size(&self, slot: usize, remaining: usize) -> usize {
+        let cores_of = |s: &Slot| s.info.as_ref().map_or(1, |i| i.cores as usize).max(1);
         let ready_cores: usize = self
             .slots
             .iter()
             .filter(|s| s.state == State::Ready)
-            .map(|s| s.info.as_ref().map_or(1, |i| i.cores as usize).max(1))
+            .map(cores_of)
             .sum();
-        let share = job_size.div_ceil(ready_cores.max(1)).max(1);
-        let cores = self.slots[slot]
-            .info
-            .as_ref()
-            .map_or(1, |i| i.cores as usize)
-            .max(1);
-        self.batch_size_by_rate(slot, remaining).min(share * cores)
-    }
-
-    fn batch_size_by_rate(&self, slot: usize, remaining: usize) -> usize {
         let s = &self.slots[slot];
-        let cores = s.info.as_ref().map_or(1, |i| i.cores as usize).max(1);
+        let cores = cores_of(s);
+        // This worker's share by cores of what is left, and half of it.
+        let share = (remaining * cores).div_ceil(ready_cores.max(cores));
+        let guided = share.div_ceil(2);
         let cap = s
             .info
             .as_ref()
-            .map_or(usize::MAX, |i| i.limits.max_genomes as usize);
+            .map_or(usize::MAX, |i| i.limits.max_genomes as usize)
+            .max(1);
         let n = match s.rate {
             // Unknown speed: one genome per core, a quick measurement.
             None => cores,
-            Some(rate) => (rate * self.config.target_batch.as_secs_f64()).round() as usize,
+            Some(rate) => {
+                let most = (rate * self.config.target_batch.as_secs_f64()).round() as usize;
+                let least = (rate * self.config.min_batch.as_secs_f64()).round() as usize;
+                // The floor never exceeds the share: a fast worker must not
+                // take a small job whole while others wait.
+                guided.min(most).max(least.min(share)).max(cores.min(share))
+            }
         };
-        n.clamp(1, cap.max(1)).min(remaining)
+        n.clamp(1, cap).min(remaining)
     }
 
     fn deadline_for(&self, slot: usize, genomes: usize) -> Duration {
@@ -633,6 +702,9 @@ impl Farm {
         );
         let deadline = self.deadline_for(slot, end - start);
         let s = &mut self.slots[slot];
+        if s.in_flight == 0 {
+            s.busy_mark = Some(Instant::now());
+        }
         s.in_flight += 1;
         if duplicate {
             s.stats.duplicates += 1;
@@ -692,16 +764,17 @@ impl Farm {
         s.stats.evaluations += genomes as u64;
         s.latency_sum += latency;
         s.stats.mean_latency = s.latency_sum / u32::try_from(s.stats.batches).unwrap_or(u32::MAX);
-        // Service time: since this attempt started or the previous answer,
-        // whichever is later (with two in flight, latency includes queueing).
-        let since = s.last_done.map_or(a.started, |t| t.max(a.started));
-        let service = (now - since).as_secs_f64().max(1e-4);
-        let rate = genomes as f64 / service;
-        s.rate = Some(match s.rate {
-            None => rate,
-            Some(old) => 0.7 * old + 0.3 * rate,
-        });
-        s.last_done = Some(now);
+        // Throughput over the time the worker held work (whatever the number
+        // in flight and their sizes), the older half forgotten every second.
+        let since = s.busy_mark.unwrap_or(a.started);
+        s.busy_secs += (now - since).as_secs_f64();
+        s.busy_genomes += genomes as f64;
+        s.busy_mark = (s.in_flight > 0).then_some(now);
+        if s.busy_secs > 1.0 {
+            s.busy_secs *= 0.5;
+            s.busy_genomes *= 0.5;
+        }
+        s.rate = Some(s.busy_genomes / s.busy_secs.max(1e-4));
     }
 
     /// Handle an answer that belongs to an earlier job (a late duplicate).
@@ -800,7 +873,7 @@ impl Farm {
                     continue;
                 }
                 if cursor < n {
-                    let size = self.batch_size(slot, n - cursor, n);
+                    let size = self.batch_size(slot, n - cursor);
                     batches.push(Batch {
                         start: cursor,
                         end: cursor + size,
@@ -824,20 +897,37 @@ impl Farm {
                     if a.job != job_id {
                         continue;
                     }
-                    // A straggler: out for longer than twice its expected
-                    // time (duplicating sooner wastes cores that are busy).
+                    // A straggler: out for longer than twice the time its
+                    // worker needs for everything it holds (a batch queued
+                    // behind another is not late), plus a margin for the
+                    // scheduler's noise (duplicating sooner wastes cores
+                    // that are busy, on a shared machine those of the
+                    // worker being duplicated).
                     let b = &batches[a.batch];
+                    let held: usize = self
+                        .attempts
+                        .values()
+                        .filter(|o| o.slot == a.slot)
+                        .map(|o| {
+                            let ob = if o.job == job_id {
+                                Some(&batches[o.batch])
+                            } else {
+                                None
+                            };
+                            ob.map_or(0, |ob| ob.end - ob.start)
+                        })
+                        .sum();
                     let expected = self.slots[a.slot]
                         .rate
                         .filter(|r| *r > 0.0)
                         .map_or(Duration::ZERO, |r| {
-                            Duration::from_secs_f64((b.end - b.start) as f64 / r)
+                            Duration::from_secs_f64(held.max(b.end - b.start) as f64 / r)
                         });
                     if a.job == job_id
                         && a.slot != slot
                         && b.done_by.is_none()
                         && !b.duplicated
-                        && a.started.elapsed() > expected * 2
+                        && a.started.elapsed() > expected * 2 + STRAGGLER_MARGIN
                         && oldest.is_none_or(|(t, _)| a.started < t)
                     {
                         oldest = Some((a.started, a.batch));
@@ -1007,9 +1097,29 @@ impl Farm {
     }
 }
 
-/// A status as one line: code and message.
+/// A status as one line: code, message and the chain of errors under it
+/// (a refused TLS handshake is "transport error" on top, its cause below).
 fn status_text(s: &tonic::Status) -> String {
-    format!("{:?}: {}", s.code(), s.message())
+    let mut text = format!("{:?}: {}", s.code(), s.message());
+    let mut source = std::error::Error::source(s);
+    while let Some(e) = source {
+        let e_text = e.to_string();
+        if !text.contains(&e_text) {
+            text.push_str(": ");
+            text.push_str(&e_text);
+        }
+        source = e.source();
+    }
+    text
+}
+
+/// A failure of the connection rather than an answer of the worker.
+fn is_transport(s: &tonic::Status) -> bool {
+    use tonic::Code;
+    matches!(
+        s.code(),
+        Code::Unavailable | Code::Unknown | Code::Cancelled | Code::Internal
+    ) || std::error::Error::source(s).is_some()
 }
 
 fn classify(s: &tonic::Status) -> Failure {
