@@ -384,9 +384,16 @@ fn draw_panel<DB: DrawingBackend>(
                 ))
                 .map_err(backend)?;
         }
+        // Segment by segment: a thick polyline's mitred joins spike far out
+        // where the path folds back on itself (a robot turning round on the
+        // spot), drawing lines the robot never took.
         let path: Vec<P> = poses.iter().map(|p| (p.x, p.y)).collect();
+        let segments: Vec<PathElement<P>> = path
+            .windows(2)
+            .flat_map(|w| clip.lines(w, colour.stroke_width(2)))
+            .collect();
         chart
-            .draw_series(clip.lines(&path, colour.stroke_width(2)))
+            .draw_series(segments)
             .map_err(backend)?
             .label(layer.label.clone())
             .legend(move |(x, y)| {

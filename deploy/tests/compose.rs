@@ -32,10 +32,11 @@ kind = "cma"
 sigma0 = 0.05
 
 [run]
-budget = 2000
+# Long enough (about 20 s on 2 cores) that a worker can be killed mid-run.
+budget = 16000
 runs = 1
 seed = 3
-monitor_every = 500
+monitor_every = 2000
 test_epochs = 20
 final_test_epochs = 50
 "#;

@@ -66,6 +66,11 @@ pub enum Command {
         /// Seed of the replay mazes.
         #[arg(long, default_value_t = 7)]
         seed: u64,
+        /// Also test the controller on this many further fresh mazes (of the
+        /// same kind) and print its success, stay and direct rates and time
+        /// to target.
+        #[arg(long, default_value_t = 0)]
+        test: u32,
         /// The picture to write (PNG; an .svg name writes SVG).
         #[arg(long)]
         out: PathBuf,
@@ -247,9 +252,12 @@ fn dispatch(cli: Cli) -> Result<()> {
             mazes,
             fixed,
             seed,
+            test,
             out,
         } => {
-            crate::report::replay(&champion, mazes, fixed, seed, &out)?;
+            if let Some(line) = crate::report::replay(&champion, mazes, fixed, seed, test, &out)? {
+                println!("{line}");
+            }
             println!("wrote {}", out.display());
             Ok(())
         }

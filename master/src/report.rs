@@ -539,14 +539,14 @@ pub fn write_report(dir: &Path) -> Result<Vec<PathBuf>> {
         if let Some((run, _)) = best {
             let out = dir.join(format!("trajectories-{name}.png"));
             let fixed = name.contains("fixed");
-            replay(&run.dir.join("champion.json"), 4, fixed, 7, &out)?;
+            replay(&run.dir.join("champion.json"), 4, fixed, 7, 0, &out)?;
             written.push(out);
             if name.starts_with("mlp") {
                 let other = dir.join(format!(
                     "trajectories-{name}-{}.png",
                     if fixed { "stochastic" } else { "fixed" }
                 ));
-                replay(&run.dir.join("champion.json"), 4, !fixed, 7, &other)?;
+                replay(&run.dir.join("champion.json"), 4, !fixed, 7, 0, &other)?;
                 written.push(other);
             }
         }
@@ -556,7 +556,14 @@ pub fn write_report(dir: &Path) -> Result<Vec<PathBuf>> {
 
 /// Draw a champion's trajectories in `mazes` fresh mazes (or the fixed maze)
 /// to `out` (PNG, or SVG for an `.svg` name), one panel per maze.
-pub fn replay(champion: &Path, mazes: u32, fixed: bool, seed: u64, out: &Path) -> Result<()> {
+pub fn replay(
+    champion: &Path,
+    mazes: u32,
+    fixed: bool,
+    seed: u64,
+    test: u32,
+    out: &Path,
+) -> Result<Option<String>> {
     use common::draw::{Layer, Panel};
     use common::epoch::{run_epoch, PreparedEpoch, Trajectory};
     let bytes =
@@ -621,5 +628,29 @@ pub fn replay(champion: &Path, mazes: u32, fixed: bool, seed: u64, out: &Path) -
         .collect();
     common::draw::save(out, &panels, 1400)
         .map_err(|e| anyhow::anyhow!("drawing {}: {e}", out.display()))?;
-    Ok(())
+    if test == 0 {
+        return Ok(None);
+    }
+    let descs = common::epoch::epochs(&spec, seed, "replay-test", 0, test as usize);
+    let eval = common::eval::evaluate_batch(
+        &experiment,
+        &descs,
+        std::slice::from_ref(&ch.champion.genome),
+    )
+    .map_err(|e| anyhow::anyhow!("testing the champion: {e}"))?
+    .remove(0);
+    let t = crate::run::stats::TestStats::from_outcomes(&eval.outcomes, eval.fitness);
+    Ok(Some(format!(
+        "test on {test} fresh {} mazes (seed {seed}): success {:.1}%, stay {:.1}%, direct {:.1}%, time to target {}, fitness {:.4}",
+        if fixed { "fixed" } else { "stochastic" },
+        100.0 * t.success,
+        100.0 * t.stay,
+        100.0 * t.direct,
+        if t.time_mean.is_finite() {
+            format!("{:.1} steps", t.time_mean)
+        } else {
+            "-".to_string()
+        },
+        t.fitness
+    )))
 }

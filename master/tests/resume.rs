@@ -249,5 +249,31 @@ fn report_regenerates_from_result_files() {
     assert!(monitor.lines().count() >= 2, "at least one monitoring row");
     let png = std::fs::read(out.join("figure6.png")).unwrap();
     assert_eq!(&png[1..4], b"PNG");
+
+    // replay draws the champion and, with --test, reports its rates on
+    // further fresh mazes; the same command twice gives the same line.
+    let champion = out.join("tiny/run-0/champion.json");
+    let pic = root.join("replay.png");
+    let args = [
+        "replay",
+        champion.to_str().unwrap(),
+        "--mazes",
+        "2",
+        "--test",
+        "30",
+        "--out",
+        pic.to_str().unwrap(),
+    ];
+    let said = run_ok(&args);
+    let line = said
+        .lines()
+        .find(|l| l.starts_with("test on 30 fresh stochastic mazes (seed 7): success "))
+        .unwrap_or_else(|| panic!("no test line in {said:?}"));
+    assert!(line.contains("stay ") && line.contains("direct ") && line.contains("fitness "));
+    assert_eq!(
+        run_ok(&args).lines().find(|l| l.starts_with("test on")),
+        Some(line)
+    );
+    assert_eq!(&std::fs::read(&pic).unwrap()[1..4], b"PNG");
     let _ = std::fs::remove_dir_all(&root);
 }
