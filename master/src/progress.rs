@@ -63,12 +63,12 @@ impl Progress {
     /// The run ended with this final test.
     pub fn finish(&mut self, final_test: &TestStats) {
         let line = format!(
-            "{}: done; champion's final test on {} mazes: success {:.1}%, stay {:.1}%, time to target {:.1} steps",
+            "{}: done; champion's final test on {} mazes: success {:.1}%, stay {:.1}%, time to target {}",
             self.label,
             final_test.epochs,
             100.0 * final_test.success,
             100.0 * final_test.stay,
-            final_test.time_mean
+            steps(final_test.time_mean)
         );
         match &self.bar {
             Some(bar) => bar.finish_with_message(line),
@@ -97,13 +97,29 @@ impl Observer for Progress {
                 test.fitness,
                 100.0 * test.success,
                 100.0 * test.stay,
-                // No epoch reached the target: no time to show.
-                if test.time_mean.is_finite() {
-                    format!("{:.1} steps", test.time_mean)
-                } else {
-                    "-".to_string()
-                }
+                steps(test.time_mean)
             ),
         }
+    }
+}
+
+/// A time to target for a progress line; `-` when no epoch reached the
+/// target (the mean is then undefined).
+fn steps(time_mean: f64) -> String {
+    if time_mean.is_finite() {
+        format!("{time_mean:.1} steps")
+    } else {
+        "-".to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::steps;
+
+    #[test]
+    fn undefined_time_to_target_shows_as_a_dash() {
+        assert_eq!(steps(f64::NAN), "-");
+        assert_eq!(steps(41.94), "41.9 steps");
     }
 }
