@@ -64,9 +64,7 @@ pub trait LaneController {
     );
     /// The instruction set the epoch loop around this controller is
     /// compiled for (results do not depend on it).
-    fn isa(&self) -> Isa {
-        Isa::detect()
-    }
+    fn isa(&self) -> Isa;
 }
 
 /// Which instruction set the kernels use (results are the same for all).

@@ -274,36 +274,37 @@ pub fn read_fast(
         pose.y + reach,
     );
     let near = |b: &Rect| b.x0 <= bx1 && b.x1 >= bx0 && b.y0 <= by1 && b.y1 >= by0;
-    let n_near = walls
-        .h
-        .iter()
-        .chain(walls.v)
-        .filter(|(_, b)| near(b))
-        .count();
-    if n_near > NEAR_CAP {
-        // The reference then scans every wall.
-        return read(maze, pose, radius, range, noise, out);
-    }
+    let mut n_near = 0;
     let mut best = [f64::INFINITY; N];
     for (at, b) in walls.h {
-        let near = near(b);
+        if !near(b) {
+            continue;
+        }
+        n_near += 1;
         for k in 0..N {
             let miss = (b.x0 > rx1[k]) | (b.x1 < rx0[k]) | (b.y0 > ry1[k]) | (b.y1 < ry0[k]);
             let t = (at - oy[k]) * iy[k];
             let x = ox[k] + t * dx[k];
-            let hit = near & !miss & (t >= 0.0) & (t <= range) & (x >= b.x0) & (x <= b.x1);
+            let hit = !miss & (t >= 0.0) & (t <= range) & (x >= b.x0) & (x <= b.x1);
             best[k] = if hit & (t < best[k]) { t } else { best[k] };
         }
     }
     for (at, b) in walls.v {
-        let near = near(b);
+        if !near(b) {
+            continue;
+        }
+        n_near += 1;
         for k in 0..N {
             let miss = (b.x0 > rx1[k]) | (b.x1 < rx0[k]) | (b.y0 > ry1[k]) | (b.y1 < ry0[k]);
             let t = (at - ox[k]) * ix[k];
             let y = oy[k] + t * dy[k];
-            let hit = near & !miss & (t >= 0.0) & (t <= range) & (y >= b.y0) & (y <= b.y1);
+            let hit = !miss & (t >= 0.0) & (t <= range) & (y >= b.y0) & (y <= b.y1);
             best[k] = if hit & (t < best[k]) { t } else { best[k] };
         }
+    }
+    if n_near > NEAR_CAP {
+        // The reference then scans every wall.
+        return read(maze, pose, radius, range, noise, out);
     }
     for k in 0..N {
         let r = if best[k] <= range {

@@ -103,9 +103,9 @@ impl Observer for Progress {
     }
 }
 
-/// A time to target for a progress line; `-` when no epoch reached the
+/// A time to target for a line of text; `-` when no epoch reached the
 /// target (the mean is then undefined).
-fn steps(time_mean: f64) -> String {
+pub(crate) fn steps(time_mean: f64) -> String {
     if time_mean.is_finite() {
         format!("{time_mean:.1} steps")
     } else {

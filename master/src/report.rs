@@ -646,11 +646,7 @@ pub fn replay(
         100.0 * t.success,
         100.0 * t.stay,
         100.0 * t.direct,
-        if t.time_mean.is_finite() {
-            format!("{:.1} steps", t.time_mean)
-        } else {
-            "-".to_string()
-        },
+        crate::progress::steps(t.time_mean),
         t.fitness
     )))
 }

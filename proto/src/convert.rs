@@ -1,11 +1,12 @@
 //! Wire <-> domain conversions, validating once. Everything that crosses the
 //! network goes through here; handlers on either side see only domain types.
 //!
-//! Validation is two-step because a request may name its experiment by hash:
 //! [`EvalRequest::from_wire`] checks everything a request says on its own
-//! (sizes, finiteness, kinds, the experiment if carried), then
-//! [`EvalRequest::check_against`] checks the genomes against the experiment
-//! (dimensions, NEAT references and caps, via `common::controller::build`).
+//! (sizes, finiteness, kinds, the experiment if carried). A request may name
+//! its experiment by hash, so the genomes' fit to the experiment
+//! (dimensions, NEAT references and caps) is checked where their
+//! controllers are built, by `common::eval::evaluate_prepared`, whose errors
+//! name the genome.
 
 use std::fmt;
 
@@ -423,8 +424,8 @@ impl From<&Genome> for wire::Genome {
 impl TryFrom<wire::Genome> for Genome {
     type Error = ConvertError;
     /// Structural checks only (kind present, values finite, node kinds
-    /// known); [`EvalRequest::check_against`] checks dimensions and NEAT
-    /// references against the experiment.
+    /// known); dimensions and NEAT references are checked against the
+    /// experiment when the controller is built.
     fn try_from(g: wire::Genome) -> Result<Self, ConvertError> {
         match g.kind {
             None => Err(ConvertError::new("kind", "missing (set `dense` or `neat`)")),
@@ -515,7 +516,7 @@ pub struct EvalRequest {
 
 impl EvalRequest {
     /// Decode and validate a request on its own terms (everything except
-    /// the genomes' fit to the experiment: see [`Self::check_against`]).
+    /// the genomes' fit to the experiment: see the module docs).
     pub fn from_wire(r: wire::EvaluateRequest, limits: &Limits) -> Result<Self, ConvertError> {
         let hash = ExperimentHash::try_from(r.experiment_hash.as_slice())?;
         let experiment = match r.experiment {
@@ -588,23 +589,6 @@ impl EvalRequest {
             batch_id: r.batch_id,
         })
     }
-
-    /// Check every genome against `exp` (kind, length, NEAT references and
-    /// caps), by building its controller.
-    pub fn check_against(&self, exp: &Experiment) -> Result<(), ConvertError> {
-        check_genomes(exp, &self.genomes)
-    }
-}
-
-/// Check `genomes` against `exp` (kind, length, NEAT references and caps,
-/// via `common::controller::build`); errors name `genomes[i]`.
-pub fn check_genomes(exp: &Experiment, genomes: &[Genome]) -> Result<(), ConvertError> {
-    for (i, g) in genomes.iter().enumerate() {
-        if let Err(err) = common::controller::build(&exp.spec().controller, exp.context(), g) {
-            return Err(ConvertError::new(format!("genomes[{i}]"), err.to_string()));
-        }
-    }
-    Ok(())
 }
 
 /// Build a wire request (the master side). `with_experiment` carries the

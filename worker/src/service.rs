@@ -80,9 +80,6 @@ fn evaluate_parallel(
     prepared: &[common::PreparedEpoch],
     genomes: &[common::Genome],
 ) -> Result<Vec<GenomeEval>, common::EvalError> {
-    if prepared.is_empty() {
-        return Err(common::EvalError::NoEpochs);
-    }
     let per_genome: Vec<Result<Vec<GenomeEval>, common::EvalError>> = genomes
         .par_iter()
         .with_max_len(1)
@@ -127,10 +124,9 @@ fn handle(inner: &Inner, req: wire::EvaluateRequest) -> Result<Vec<GenomeEval>, 
             ))
         })?,
     };
-    // No separate `req.check_against(&exp)`: it builds every genome's
-    // controller once more, serially, before the evaluation builds (and
-    // validates) it again in parallel; an invalid genome is reported by
-    // the evaluation, named `genomes[i]`, before any result is sent.
+    // The genomes' fit to the experiment is checked where the evaluation
+    // builds their controllers (in parallel); an invalid genome is reported
+    // named `genomes[i]`, before any result is sent.
     let prepared = if req.epochs.is_empty() {
         Err(common::EvalError::NoEpochs)
     } else {
