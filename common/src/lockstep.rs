@@ -301,9 +301,12 @@ impl<'a> EsnLanes<'a> {
                 let xs: [&Lanes; ROWS] = std::array::from_fn(|r| &self.x[c[r] as usize]);
                 axpy_rows(&mut acc, v, xs);
             }
-            for (&row, a) in g.rows.iter().zip(&acc) {
+            // All eight `tanh`s first (independent chains the CPU overlaps),
+            // then the stores; an unused slot's value is dropped.
+            let y: [Lanes; ROWS] = std::array::from_fn(|r| tanh_lanes(&acc[r]));
+            for (&row, y) in g.rows.iter().zip(&y) {
                 if let Some(out) = self.next.get_mut(row as usize) {
-                    *out = tanh_lanes(a);
+                    *out = *y;
                 }
             }
         }

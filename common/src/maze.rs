@@ -300,6 +300,10 @@ fn split_axis(
 pub struct WallGrid {
     x0: f64,
     cell: f64,
+    /// `1 / cell` (a cell is found by multiplying; [`Self::cell`] then
+    /// checks the range against the cell it found, so the rounding of the
+    /// product can pick a neighbour, never a wrong list).
+    inv_cell: f64,
     margin: f64,
     /// (start, end) into `idx` for each cell.
     cells: Vec<(u32, u32)>,
@@ -348,6 +352,7 @@ impl WallGrid {
         Self {
             x0,
             cell,
+            inv_cell: 1.0 / cell,
             margin,
             cells,
             idx,
@@ -383,7 +388,7 @@ impl WallGrid {
         if self.cells.is_empty() {
             return None;
         }
-        let f = (0.5 * (a + b) - self.x0) / self.cell;
+        let f = (0.5 * (a + b) - self.x0) * self.inv_cell;
         if !(f >= 0.0 && f < self.cells.len() as f64) {
             return None;
         }

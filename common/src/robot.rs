@@ -140,6 +140,7 @@ pub fn path_distance(path: &Path, from: Vec2, wall: &Segment) -> f64 {
 }
 
 /// A box containing the centre's whole path.
+#[inline(always)]
 fn path_bounds(path: &Path, from: Vec2, to: Vec2) -> Rect {
     let mut b = Rect {
         x0: from[0].min(to[0]),
@@ -148,11 +149,14 @@ fn path_bounds(path: &Path, from: Vec2, to: Vec2) -> Rect {
         y1: from[1].max(to[1]),
     };
     if let Path::Arc(a) = path {
-        // The arc stays within its sagitta of the chord when the sweep is at
-        // most π; otherwise use the whole circle.
+        // The arc stays within its sagitta `r (1 - cos h)` of the chord when
+        // the half sweep `h` is at most π/2; `r h² / 2` bounds the sagitta
+        // from above (`1 - cos h <= h² / 2`) without a `cos` per step. A
+        // looser box only lets more walls through to the exact test, so the
+        // answer is the same. Beyond π/2, the whole circle.
         let half = 0.5 * a.sweep.abs();
         if half <= std::f64::consts::FRAC_PI_2 {
-            let s = a.r * (1.0 - half.cos());
+            let s = 0.5 * a.r * (half * half);
             b = Rect {
                 x0: b.x0 - s,
                 x1: b.x1 + s,
@@ -174,6 +178,10 @@ fn path_bounds(path: &Path, from: Vec2, to: Vec2) -> Rect {
 /// Whether the disc of `radius` m swept along `path` (from `from` to `to`)
 /// comes within `radius` of any wall of `maze`, i.e. strictly closer than
 /// `radius` to a wall (a disc exactly tangent to a wall does not collide).
+///
+/// Inlined: the epoch loops call it once per step with points they have
+/// just computed, which then stay in registers.
+#[inline(always)]
 pub fn collides(maze: &Maze, path: &Path, from: Vec2, to: Vec2, radius: f64) -> bool {
     let b = path_bounds(path, from, to);
     let (x0, x1, y0, y1) = (b.x0 - radius, b.x1 + radius, b.y0 - radius, b.y1 + radius);
@@ -344,6 +352,50 @@ mod tests {
                 .branch_x
                 .iter()
                 .any(|&b| p[0] >= b && p[0] <= b + w && p[1] >= -maze.branch_length && p[1] <= 0.0)
+    }
+
+    #[test]
+    fn collides_is_the_exact_test_on_every_wall() {
+        // The broad phase (grid cell, path box with the sagitta bound) only
+        // skips walls: over random poses and wheel speeds, including fast
+        // turns whose half sweep passes π/2, `collides` answers exactly as
+        // the exact distance test applied to every wall of the maze.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let spec = MazeSpec::default();
+        let r = robot();
+        let (mut hits, mut arcs_past_half_pi, mut cases) = (0, 0, 0);
+        for m in 0..8 {
+            let mut maze = Maze::new(&spec, 1.0 + m as f64, 0.5 + 0.3 * m as f64);
+            maze.build_grid(r.radius + 0.05_f64.max(2.0 * r.v_max * r.dt));
+            for _ in 0..4000 {
+                let b = maze.bounds();
+                let pose = at(
+                    rng.random_range(b.x0..b.x1),
+                    rng.random_range(b.y0..b.y1),
+                    rng.random_range(-PI..PI),
+                );
+                let vmax = if rng.random_bool(0.1) { 40.0 } else { 1.0 } * r.v_max;
+                let (vl, vr) = (rng.random_range(-vmax..vmax), rng.random_range(-vmax..vmax));
+                let (next, path) = advance(pose, vl, vr, r.axle, r.dt);
+                if let Path::Arc(a) = &path {
+                    arcs_past_half_pi += usize::from(a.sweep.abs() > PI);
+                }
+                let brute = maze
+                    .walls
+                    .iter()
+                    .any(|w| path_distance(&path, pose.pos(), w) < r.radius);
+                let fast = collides(&maze, &path, pose.pos(), next.pos(), r.radius);
+                assert_eq!(fast, brute, "pose {pose:?}, wheels {vl} {vr}");
+                hits += usize::from(brute);
+                cases += 1;
+            }
+        }
+        assert!(
+            hits > cases / 10 && hits < cases * 9 / 10,
+            "{hits} of {cases}"
+        );
+        assert!(arcs_past_half_pi > 0);
     }
 
     #[test]

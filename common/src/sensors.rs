@@ -86,6 +86,42 @@ pub const RAYS: [Ray; N_SENSORS] = [
     },
 ];
 
+/// Each ray's `position_unit`, in [`RAYS`] order.
+const RAY_POSITION: [Vec2; N_SENSORS] = ray_units(true);
+/// Each ray's `direction_unit`, in [`RAYS`] order.
+const RAY_DIRECTION: [Vec2; N_SENSORS] = ray_units(false);
+
+const fn ray_units(position: bool) -> [Vec2; N_SENSORS] {
+    let mut out = [[0.0; 2]; N_SENSORS];
+    let mut k = 0;
+    while k < N_SENSORS {
+        out[k] = if position {
+            RAYS[k].position_unit
+        } else {
+            RAYS[k].direction_unit
+        };
+        k += 1;
+    }
+    out
+}
+
+/// `1 / d` for each ray's world direction `d` (x components, then y), as
+/// [`ray_world_rot`] computes `d`, when no component is zero: bitwise
+/// `1.0 / d[0]`, `1.0 / d[1]` with four divisions instead of sixteen. The
+/// eight directions of [`RAYS`] are, exactly, `±cos`, `±sin`, `±(cos·R2 -
+/// sin·R2)` and `±(cos·R2 + sin·R2)` (a product with `0` or `±1` and a sum
+/// with `±0` are exact, `x - (-y)` is `x + y`), and `1 / -x` is `-(1 / x)`.
+#[inline(always)]
+fn inverse_directions(sin: f64, cos: f64) -> ([f64; N_SENSORS], [f64; N_SENSORS]) {
+    let base = [cos, sin, cos * R2 - sin * R2, cos * R2 + sin * R2];
+    let mut inv = [0.0f64; 4];
+    for k in 0..4 {
+        inv[k] = 1.0 / base[k];
+    }
+    let [c, s, m, p] = inv;
+    ([-s, m, c, c, p, s, -c, -c], [c, p, s, s, -m, -c, -s, -s])
+}
+
 /// Origin (m) and unit direction of ray `ray` for a robot of `radius` m at
 /// `pose`: the robot-frame unit vectors rotated by the heading.
 #[inline]
@@ -246,9 +282,13 @@ pub fn read_fast(
     let mut oy = [0.0f64; N];
     let mut dx = [0.0f64; N];
     let mut dy = [0.0f64; N];
-    for (k, ray) in RAYS.iter().enumerate() {
-        let (o, d) = ray_world_rot(pose, radius, ray, sin, cos);
-        (ox[k], oy[k], dx[k], dy[k]) = (o[0], o[1], d[0], d[1]);
+    // `ray_world_rot`'s expressions, one quantity for all rays at a time.
+    for k in 0..N {
+        let ([px, py], [ux, uy]) = (RAY_POSITION[k], RAY_DIRECTION[k]);
+        ox[k] = pose.x + radius * (cos * px - sin * py);
+        oy[k] = pose.y + radius * (sin * px + cos * py);
+        dx[k] = cos * ux - sin * uy;
+        dy[k] = sin * ux + cos * uy;
     }
     if dx.iter().chain(&dy).any(|&v| v == 0.0) {
         return read(maze, pose, radius, range, noise, out);
@@ -257,14 +297,12 @@ pub fn read_fast(
     let mut rx1 = [0.0f64; N];
     let mut ry0 = [0.0f64; N];
     let mut ry1 = [0.0f64; N];
-    let mut ix = [0.0f64; N];
-    let mut iy = [0.0f64; N];
     for k in 0..N {
         let (ex, ey) = (ox[k] + range * dx[k], oy[k] + range * dy[k]);
         (rx0[k], rx1[k]) = (ox[k].min(ex), ox[k].max(ex));
         (ry0[k], ry1[k]) = (oy[k].min(ey), oy[k].max(ey));
-        (ix[k], iy[k]) = (1.0 / dx[k], 1.0 / dy[k]);
     }
+    let (ix, iy) = inverse_directions(sin, cos);
     // The reference's broad phase, kept so that the sets of walls compared
     // are the same even at the last ulp of the reach.
     let (bx0, bx1, by0, by1) = (
@@ -320,6 +358,47 @@ pub fn read_fast(
 mod tests {
     use super::*;
     use crate::spec::MazeSpec;
+
+    #[test]
+    fn inverse_directions_are_bitwise_one_over_the_directions() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let pose = Pose::default();
+        let mut headings: Vec<f64> = (0..200_000)
+            .map(|_| rng.random_range(-std::f64::consts::PI..std::f64::consts::PI))
+            .collect();
+        // Multiples of 45° and their neighbours, where components cancel.
+        for k in -8..=8 {
+            let a = k as f64 * std::f64::consts::FRAC_PI_4;
+            headings.extend([a, a.next_up(), a.next_down()]);
+        }
+        let mut checked = 0;
+        for theta in headings {
+            let (s, c) = theta.sin_cos();
+            let (ix, iy) = inverse_directions(s, c);
+            let dirs: Vec<Vec2> = RAYS
+                .iter()
+                .map(|r| ray_world_rot(&pose, 0.03, r, s, c).1)
+                .collect();
+            if dirs.iter().any(|d| d[0] == 0.0 || d[1] == 0.0) {
+                continue; // `read_fast` hands these to `read`
+            }
+            for (k, d) in dirs.iter().enumerate() {
+                assert_eq!(
+                    (1.0 / d[0]).to_bits(),
+                    ix[k].to_bits(),
+                    "x of ray {k} at {theta}"
+                );
+                assert_eq!(
+                    (1.0 / d[1]).to_bits(),
+                    iy[k].to_bits(),
+                    "y of ray {k} at {theta}"
+                );
+            }
+            checked += 1;
+        }
+        assert!(checked > 199_000);
+    }
 
     #[test]
     fn read_fast_is_bitwise_read() {
