@@ -86,8 +86,8 @@ pub struct Arc {
 impl Arc {
     /// The arc from angle `start` sweeping `sweep` on the circle `(c, r)`.
     pub fn new(c: Vec2, r: f64, start: f64, sweep: f64) -> Self {
-        let (s0, c0) = start.sin_cos();
-        let (s1, c1) = (start + sweep).sin_cos();
+        let (s0, c0) = crate::math::sin_cos(start);
+        let (s1, c1) = crate::math::sin_cos(start + sweep);
         Self::with_ends(c, r, start, sweep, [c0, s0], [c1, s1])
     }
 
@@ -110,8 +110,8 @@ impl Arc {
     #[inline]
     pub fn point_at(&self, phi: f64) -> Vec2 {
         [
-            self.c[0] + self.r * phi.cos(),
-            self.c[1] + self.r * phi.sin(),
+            self.c[0] + self.r * crate::math::cos(phi),
+            self.c[1] + self.r * crate::math::sin(phi),
         ]
     }
 

@@ -39,6 +39,7 @@ pub mod fitness;
 pub mod genome;
 pub mod geom;
 pub mod lockstep;
+pub mod math;
 pub mod maze;
 pub mod neat_net;
 pub mod noise;

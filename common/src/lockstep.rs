@@ -37,6 +37,7 @@ use crate::epoch::{EpochOutcome, PreparedEpoch};
 use crate::eval::GenomeEval;
 use crate::fitness::mean_fitness;
 use crate::genome::Genome;
+use crate::math::sin_cos;
 use crate::neat_net::steepened_sigmoid;
 use crate::robot::{command, start_pose, step_sc, Pose, StepOutcome};
 use crate::sensors::read_fast;
@@ -604,7 +605,7 @@ pub fn build_lanes<'a>(
 #[derive(Debug, Clone, Copy)]
 struct LaneState {
     pose: Pose,
-    /// `pose.theta.sin_cos()`, carried over from the step that set it.
+    /// `sin_cos(pose.theta)`, carried over from the step that set it.
     sc: (f64, f64),
     min_t: f64,
     min_z: f64,
@@ -651,7 +652,7 @@ fn run_lanes_body(
             let pose = start_pose(&e.maze, e.noise.start);
             LaneState {
                 pose,
-                sc: pose.theta.sin_cos(),
+                sc: sin_cos(pose.theta),
                 min_t: f64::INFINITY,
                 min_z: f64::INFINITY,
                 sum_t: 0.0,
@@ -698,7 +699,7 @@ fn run_lanes_body(
                 match step_sc(&e.maze, robot, s.pose, s.sc, cmd, e.noise.motor[i]) {
                     (StepOutcome::Moved(p), sc) => {
                         s.pose = p;
-                        s.sc = sc.unwrap_or_else(|| p.theta.sin_cos());
+                        s.sc = sc.unwrap_or_else(|| sin_cos(p.theta));
                     }
                     (StepOutcome::Collided | StepOutcome::LeftMaze, _) => {
                         s.collided_at = Some(t);

@@ -19,6 +19,7 @@
 //! maze's nominal dimensions, as its designer did.
 
 use crate::controller::{Controller, N_SENSORS, N_WHEELS};
+use crate::math;
 use crate::spec::ExperimentSpec;
 
 /// What the oracle is doing.
@@ -145,8 +146,8 @@ impl Oracle {
     /// left wall.
     fn predict(&self, k: usize, h: f64, phi: f64) -> f64 {
         let (p, a) = GEOM[k];
-        let lat_origin = self.radius * (p + phi).sin();
-        let lat_dir = (a + phi).sin();
+        let lat_origin = self.radius * math::sin(p + phi);
+        let lat_dir = math::sin(a + phi);
         if lat_dir > 1e-9 {
             (h - lat_origin) / lat_dir
         } else if lat_dir < -1e-9 {
@@ -203,7 +204,7 @@ impl Oracle {
     /// the distance to the left wall shrinks by `step sin(phi)`.
     fn propagate(&mut self, speed: f64, u: f64) {
         let step = speed * self.step_len;
-        let (sp, cp) = self.phi.sin_cos();
+        let (sp, cp) = math::sin_cos(self.phi);
         self.h -= step * sp;
         self.phi -= self.turn_per_unit * u;
         // F = [[1, -step cos phi], [0, 1]]; Q from the motor noise.
@@ -240,9 +241,9 @@ impl Oracle {
     fn ray5_lead(&self) -> f64 {
         let (p, _) = GEOM[5];
         let phi = self.phi;
-        let ox = self.radius * (p + phi).cos();
-        let oy = (self.width - self.h) + self.radius * (p + phi).sin();
-        ox + oy.max(0.0) * phi.tan()
+        let ox = self.radius * math::cos(p + phi);
+        let oy = (self.width - self.h) + self.radius * math::sin(p + phi);
+        ox + oy.max(0.0) * math::tan(phi)
     }
 }
 

@@ -7,6 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::geom::{point_segment_distance, segment_segment_distance, Arc};
+use crate::math::sin_cos;
 use crate::maze::{Maze, Rect, Segment, Vec2};
 use crate::spec::RobotSpec;
 
@@ -60,12 +61,12 @@ pub enum Path {
 /// `v_left`, `v_right` (m/s) on an axle of `axle` m: the new pose and the
 /// path of the centre.
 pub fn advance(pose: Pose, v_left: f64, v_right: f64, axle: f64, dt: f64) -> (Pose, Path) {
-    let (next, path, _) = advance_sc(pose, pose.theta.sin_cos(), v_left, v_right, axle, dt);
+    let (next, path, _) = advance_sc(pose, sin_cos(pose.theta), v_left, v_right, axle, dt);
     (next, path)
 }
 
-/// [`advance`] given `sc0 = pose.theta.sin_cos()`, also returning
-/// `next.theta.sin_cos()` when it is known without another call (always,
+/// [`advance`] given `sc0 = sin_cos(pose.theta)` ([`crate::math`]), also returning
+/// `sin_cos(next.theta)` when it is known without another call (always,
 /// unless the heading was wrapped): the same values as [`advance`], bit for
 /// bit, with one `sin_cos` per step instead of three for callers that carry
 /// it over to the next step.
@@ -101,7 +102,7 @@ pub fn advance_sc(
     // (positive r) or right (negative r) of the heading.
     let r = v / omega;
     let (s0, c0) = sc0;
-    let (s1, c1) = theta1.sin_cos();
+    let (s1, c1) = sin_cos(theta1);
     let next = Pose {
         x: pose.x + r * (s1 - s0),
         y: pose.y - r * (c1 - c0),
@@ -226,10 +227,10 @@ pub fn step(
     wheels: [f64; 2],
     motor: [f64; 2],
 ) -> StepOutcome {
-    step_sc(maze, robot, pose, pose.theta.sin_cos(), wheels, motor).0
+    step_sc(maze, robot, pose, sin_cos(pose.theta), wheels, motor).0
 }
 
-/// [`step`] given `sc = pose.theta.sin_cos()`, also returning the new
+/// [`step`] given `sc = sin_cos(pose.theta)`, also returning the new
 /// heading's `sin_cos` when [`advance_sc`] knows it: bitwise the same
 /// outcome as [`step`].
 #[inline]

@@ -5,6 +5,7 @@
 
 use crate::controller::N_SENSORS;
 use crate::geom::ray_segment;
+use crate::math::sin_cos;
 use crate::maze::{Maze, Rect, Segment, Vec2};
 use crate::robot::Pose;
 
@@ -126,7 +127,7 @@ fn inverse_directions(sin: f64, cos: f64) -> ([f64; N_SENSORS], [f64; N_SENSORS]
 /// `pose`: the robot-frame unit vectors rotated by the heading.
 #[inline]
 pub fn ray_world(pose: &Pose, radius: f64, ray: &Ray) -> (Vec2, Vec2) {
-    let (s, c) = pose.theta.sin_cos();
+    let (s, c) = sin_cos(pose.theta);
     ray_world_rot(pose, radius, ray, s, c)
 }
 
@@ -175,7 +176,7 @@ pub fn ray_distances(
         }
     }
     let mut out = [None; N_SENSORS];
-    let (sin, cos) = pose.theta.sin_cos();
+    let (sin, cos) = sin_cos(pose.theta);
     for (k, ray) in RAYS.iter().enumerate() {
         let (o, d) = ray_world_rot(pose, radius, ray, sin, cos);
         // The ray's own box, to skip walls it cannot reach.
@@ -258,7 +259,7 @@ pub fn read(
 /// box), and a minimum does not depend on the order of the walls, so the
 /// readings are the reference's bit for bit (tested on random poses).
 ///
-/// `sin_cos` is `pose.theta.sin_cos()`. Where the reference would take
+/// `sin_cos` is [`sin_cos`]`(pose.theta)`. Where the reference would take
 /// another branch (a ray direction with an exactly zero component, a wall
 /// that is not axis-aligned, a maze without its grid) this calls [`read`].
 #[inline(always)]
@@ -437,7 +438,7 @@ mod tests {
                 read_fast(
                     &m,
                     &pose,
-                    pose.theta.sin_cos(),
+                    sin_cos(pose.theta),
                     radius,
                     range,
                     &noise,

@@ -81,7 +81,11 @@ impl WorkerProc {
     /// Start `binary` with `args` (add `--listen 127.0.0.1:0` unless a
     /// `--listen` is given) and wait for its "worker listening on" line.
     pub fn start(binary: &Path, args: &[&str]) -> WorkerProc {
-        let mut cmd = Command::new(binary);
+        Self::start_command(Command::new(binary), args)
+    }
+
+    /// [`Self::start`] with a prepared command (its environment, say).
+    pub fn start_command(mut cmd: Command, args: &[&str]) -> WorkerProc {
         if !args.contains(&"--listen") {
             cmd.args(["--listen", "127.0.0.1:0"]);
         }

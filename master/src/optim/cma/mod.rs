@@ -46,6 +46,7 @@ pub mod restart;
 
 use std::collections::VecDeque;
 
+use common::math;
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -166,7 +167,7 @@ impl CmaEs {
             .unwrap_or((100.0 + 150.0 * (nf + 3.0).powi(2) / lf.sqrt()).floor() as u64);
         let tol_stagnation = opts
             .tol_stagnation
-            .unwrap_or((100.0 + 100.0 * nf.powf(1.5) / lf).floor() as u64);
+            .unwrap_or((100.0 + 100.0 * math::powf(nf, 1.5) / lf).floor() as u64);
         let cov = if separable {
             Covariance::Separable {
                 c: DVector::from_element(n, 1.0),
@@ -408,7 +409,7 @@ impl CmaEs {
         let gen = self.generation + 1;
         self.ps
             .axpy((p.cs * (2.0 - p.cs) * p.mueff).sqrt(), &w.bz, 1.0 - p.cs);
-        let ps_sq = self.ps.norm_squared() / (1.0 - (1.0 - p.cs).powf(2.0 * gen as f64));
+        let ps_sq = self.ps.norm_squared() / (1.0 - math::powf(1.0 - p.cs, 2.0 * gen as f64));
         let hsig = ps_sq / nf < 2.0 + 4.0 / (nf + 1.0);
         let hs = if hsig { 1.0 } else { 0.0 };
         self.pc.axpy(
@@ -483,7 +484,7 @@ impl CmaEs {
 
         // Cumulative step-size adaptation, log-change clipped to ±1 (pycma).
         let s = (p.cs / p.damps) * (self.ps.norm() / p.chi_n - 1.0);
-        self.sigma *= s.clamp(-1.0, 1.0).exp();
+        self.sigma *= math::exp(s.clamp(-1.0, 1.0));
 
         // Histories for the stop tests.
         let f_last = w.order[lambda - 1].0;

@@ -4,6 +4,7 @@
 //! the option; every one is a plain serde field so that an experiment file
 //! can set it.
 
+use common::math;
 use serde::{Deserialize, Serialize};
 
 use super::CmaEs;
@@ -252,7 +253,7 @@ pub const DEFAULT_EIGEN_GAP_FACTOR: f64 = 20.0;
 
 /// `λ = 4 + ⌊3 ln n⌋`.
 pub fn default_population_size(n: usize) -> usize {
-    4 + (3.0 * (n.max(1) as f64).ln()).floor() as usize
+    4 + (3.0 * math::ln(n.max(1) as f64)).floor() as usize
 }
 
 #[cfg(test)]

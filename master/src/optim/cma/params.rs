@@ -12,6 +12,7 @@
 //!   (zero decay, the `μ_eff⁻` limit and the positive-definiteness limit);
 //! - the separable mode uses pycma's `c1_sep`, `cmu_sep`, `cc_sep`.
 
+use common::math;
 use serde::{Deserialize, Serialize};
 
 /// Derived, immutable parameters of one CMA-ES instance.
@@ -49,8 +50,8 @@ impl StrategyParams {
     pub fn new(n: usize, lambda: usize, separable: bool, active: bool) -> Self {
         let nf = n as f64;
         let mu = lambda / 2;
-        let ln_half = ((lambda as f64 + 1.0) / 2.0).ln();
-        let mut weights: Vec<f64> = (1..=lambda).map(|i| ln_half - (i as f64).ln()).collect();
+        let ln_half = math::ln((lambda as f64 + 1.0) / 2.0);
+        let mut weights: Vec<f64> = (1..=lambda).map(|i| ln_half - math::ln(i as f64)).collect();
         let pos_sum: f64 = weights.iter().filter(|w| **w > 0.0).sum();
         let pos_sq: f64 = weights.iter().filter(|w| **w > 0.0).map(|w| w * w).sum();
         let mueff = pos_sum * pos_sum / pos_sq;
@@ -102,7 +103,7 @@ impl StrategyParams {
         }
 
         let cs = ((mueff + 2.0) / (nf + mueff + 3.0)).min(0.5);
-        let d_in = (3.0 * (1.0 - 0.5f64.powf(nf / 9.0))).max(1.0);
+        let d_in = (3.0 * (1.0 - math::powf(0.5, nf / 9.0))).max(1.0);
         let damps = 1.0 + 2.0 * (d_in * ((mueff - 1.0) / (nf + 1.0)).sqrt() - 1.0).max(0.0) + cs;
 
         StrategyParams {

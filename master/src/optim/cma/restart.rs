@@ -12,6 +12,7 @@
 //! [`Restarts`] is itself an [`Optimizer`]: candidate ids stay unique and
 //! consecutive across restarts, and the whole driver is serde.
 
+use common::math;
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -216,9 +217,9 @@ impl Restarts {
             let u1: f64 = self.rng.random();
             let u2: f64 = self.rng.random();
             let ratio = self.last_large_lambda.max(self.lambda0) as f64 / self.lambda0 as f64;
-            let lambda = ((self.lambda0 as f64) * ratio.powf(u1 * u1)).floor() as usize;
+            let lambda = ((self.lambda0 as f64) * math::powf(ratio, u1 * u1)).floor() as usize;
             next.population_size = Some(lambda.max(2));
-            next.sigma0 = base.sigma0 * 0.01f64.powf(u2);
+            next.sigma0 = base.sigma0 * math::powf(0.01, u2);
             // At most half the evaluations of all large runs.
             let cap = (self.large_evals / 2).max(lambda as u64);
             next.max_evaluations = Some(next.max_evaluations.map_or(cap, |m| m.min(cap)));
