@@ -40,12 +40,14 @@
 //! assert!(es.best().unwrap().0 < 1e-10);
 //! ```
 
+mod gemm;
 pub mod options;
 pub mod params;
 pub mod restart;
 
 use std::collections::VecDeque;
 
+use common::lockstep::Isa;
 use common::math;
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use rand::{Rng, SeedableRng};
@@ -450,13 +452,24 @@ impl CmaEs {
                 while j0 < n {
                     let width = panel.min(n - j0);
                     let rows = n - j0;
-                    let mut block = c.view_mut((j0, j0), (rows, width));
-                    block.gemm(
-                        1.0,
-                        &w.scaled.rows(j0, rows),
-                        &w.y_sel_t.columns(j0, width),
+                    // block ← decay · block + scaled[j0.., :] · y_sel_t[:, j0..]
+                    let l = w.scaled.ncols();
+                    gemm::gemm(
+                        Isa::detect(),
+                        (rows, width, l),
                         decay,
+                        &mut c.as_mut_slice()[j0 + j0 * n..],
+                        n,
+                        gemm::Cm {
+                            data: &w.scaled.as_slice()[j0..],
+                            ld: n,
+                        },
+                        gemm::Cm {
+                            data: &w.y_sel_t.as_slice()[j0 * l..],
+                            ld: l,
+                        },
                     );
+                    let mut block = c.view_mut((j0, j0), (rows, width));
                     block.ger(p.c1, &self.pc.rows(j0, rows), &self.pc.rows(j0, width), 1.0);
                     j0 += width;
                 }
@@ -626,7 +639,7 @@ impl Optimizer for CmaEs {
                         scaled[(i, k)] = d[i] * self.z[(i, k)];
                     }
                 }
-                self.y.gemm(1.0, b, scaled, 0.0);
+                gemm::gemm_mat(Isa::detect(), 0.0, &mut self.y, b, scaled);
             }
             Covariance::Separable { d, .. } => {
                 for k in 0..lambda {

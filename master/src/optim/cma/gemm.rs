@@ -1,0 +1,233 @@
+//! `C ← β C + A B` in a fixed order of operations: CMA-ES's two matrix
+//! products (drawing the samples, the rank-μ update), the same bits on every
+//! CPU.
+//!
+//! nalgebra's `gemm` hands `f64` products to matrixmultiply, which picks a
+//! kernel for the CPU at run time (AVX-512, FMA + AVX2, AVX, SSE2), each
+//! with its own blocking and, where it can, fused multiply-adds: CMA-ES's
+//! numbers, and so a whole run, then depended on the master's CPU (a run
+//! resumed from a checkpoint on another machine continued differently).
+//! Here every element is `β c_ij + Σ_k a_ik b_kj`, `β c_ij` first and the
+//! products added in `k` order, each `*` and `+` rounded separately (Rust
+//! never fuses them), or `Σ_k` from `+0` when `β = 0` (then `C`'s old
+//! values are ignored, NaN included, as BLAS does). The innermost loop runs
+//! down a column (contiguous in nalgebra's column-major storage), which the
+//! compiler vectorises without changing any element's arithmetic; it is
+//! compiled for AVX-512F, AVX2 and the baseline and picked at run time, like
+//! the simulation's lanes, with the same results on all three (tested).
+
+use common::lockstep::Isa;
+use nalgebra::DMatrix;
+
+/// Column-major operands: element `(i, j)` of a matrix with leading
+/// dimension `ld` is `data[i + j * ld]`.
+#[derive(Clone, Copy)]
+pub struct Cm<'a> {
+    pub data: &'a [f64],
+    pub ld: usize,
+}
+
+/// `C[..m, ..n] ← β C + A[..m, ..k] B[..k, ..n]` on column-major slices,
+/// for the instruction set `isa` (results do not depend on it).
+#[allow(clippy::too_many_arguments)]
+pub fn gemm(
+    isa: Isa,
+    (m, n, k): (usize, usize, usize),
+    beta: f64,
+    c: &mut [f64],
+    ldc: usize,
+    a: Cm<'_>,
+    b: Cm<'_>,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    // Every column touched lies inside its slice (panics name a caller's
+    // bug; CMA-ES's shapes are fixed at construction).
+    assert!(
+        ldc >= m && a.ld >= m && b.ld >= k,
+        "gemm: leading dimensions"
+    );
+    assert!(c.len() >= (n - 1) * ldc + m, "gemm: C too short");
+    assert!(
+        k == 0 || a.data.len() >= (k - 1) * a.ld + m,
+        "gemm: A too short"
+    );
+    assert!(
+        k == 0 || b.data.len() >= (n - 1) * b.ld + k,
+        "gemm: B too short"
+    );
+    #[inline(always)]
+    fn body(m: usize, n: usize, k: usize, beta: f64, c: &mut [f64], ldc: usize, a: Cm, b: Cm) {
+        for j in 0..n {
+            let cj = &mut c[j * ldc..j * ldc + m];
+            if beta == 0.0 {
+                cj.fill(0.0);
+            } else {
+                cj.iter_mut().for_each(|v| *v *= beta);
+            }
+            let bj = &b.data[j * b.ld..j * b.ld + k];
+            for (p, &bpj) in bj.iter().enumerate() {
+                let ap = &a.data[p * a.ld..p * a.ld + m];
+                for (ci, &ai) in cj.iter_mut().zip(ap) {
+                    *ci += ai * bpj;
+                }
+            }
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f")]
+        unsafe fn avx512(f: impl FnOnce()) {
+            f()
+        }
+        #[target_feature(enable = "avx2")]
+        unsafe fn avx2(f: impl FnOnce()) {
+            f()
+        }
+        let mut f = move || body(m, n, k, beta, c, ldc, a, b);
+        match isa {
+            // SAFETY: `Isa::detect` returns these only when the CPU has them.
+            Isa::Avx512 => unsafe { avx512(f) },
+            Isa::Avx2 => unsafe { avx2(f) },
+            Isa::Baseline => f(),
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = isa;
+        body(m, n, k, beta, c, ldc, a, b)
+    }
+}
+
+/// `C ← β C + A B` on whole matrices.
+pub fn gemm_mat(isa: Isa, beta: f64, c: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
+    assert!(
+        a.nrows() == c.nrows() && b.ncols() == c.ncols() && a.ncols() == b.nrows(),
+        "gemm: shapes"
+    );
+    let (m, n, k) = (c.nrows(), c.ncols(), a.ncols());
+    let a = Cm {
+        data: a.as_slice(),
+        ld: a.nrows().max(1),
+    };
+    let b = Cm {
+        data: b.as_slice(),
+        ld: b.nrows(),
+    };
+    let ldc = c.nrows().max(1);
+    gemm(isa, (m, n, k), beta, c.as_mut_slice(), ldc, a, b);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    fn random(r: &mut rand_chacha::ChaCha8Rng, m: usize, n: usize) -> DMatrix<f64> {
+        DMatrix::from_fn(m, n, |_, _| r.random_range(-1.0..1.0))
+    }
+
+    fn isas() -> Vec<Isa> {
+        let mut v = vec![Isa::Baseline];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                v.push(Isa::Avx2);
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                v.push(Isa::Avx512);
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn gemm_matches_nalgebra_and_is_bitwise_the_same_on_every_isa() {
+        let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        for &(m, n, k) in &[(1, 1, 1), (7, 3, 5), (200, 19, 200), (33, 17, 9), (5, 4, 0)] {
+            let a = random(&mut r, m, k);
+            let b = random(&mut r, k, n);
+            let c0 = random(&mut r, m, n);
+            for beta in [0.0, 0.7, 1.0] {
+                let mut want = c0.clone();
+                want.gemm(1.0, &a, &b, beta);
+                let mut first: Option<DMatrix<f64>> = None;
+                for isa in isas() {
+                    let mut c = c0.clone();
+                    gemm_mat(isa, beta, &mut c, &a, &b);
+                    let err = (&c - &want).abs().max();
+                    assert!(err <= 1e-12 * (k as f64 + 1.0), "{m}x{n}x{k}: {err}");
+                    match &first {
+                        None => first = Some(c),
+                        Some(f) => assert!(
+                            f.iter()
+                                .zip(c.iter())
+                                .all(|(x, y)| x.to_bits() == y.to_bits()),
+                            "{isa:?} differs from the baseline"
+                        ),
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn gemm_sums_in_k_order_with_separate_roundings() {
+        // One element by hand: β c + a0 b0 + a1 b1 + a2 b2, left to right.
+        let a = DMatrix::from_row_slice(1, 3, &[1e16, 1.0, -1e16]);
+        let b = DMatrix::from_column_slice(3, 1, &[1.0, 1.0, 1.0]);
+        let mut c = DMatrix::from_element(1, 1, 3.0);
+        gemm_mat(Isa::detect(), 0.5, &mut c, &a, &b);
+        let want = ((0.5f64 * 3.0 + 1e16) + 1.0) + -1e16;
+        assert_eq!(c[(0, 0)].to_bits(), want.to_bits());
+        // β = 0 ignores C's old values, NaN included.
+        let mut c = DMatrix::from_element(1, 1, f64::NAN);
+        gemm_mat(Isa::detect(), 0.0, &mut c, &a, &b);
+        assert_eq!(c[(0, 0)], ((0.0 + 1e16) + 1.0) + -1e16);
+    }
+
+    #[test]
+    fn gemm_on_views_updates_only_the_block() {
+        // The rank-μ update's use: a block of C with A's rows and B's
+        // columns offset, as in `CmaEs::tell`.
+        let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (n, l, j0, width) = (40, 6, 12, 10);
+        let a = random(&mut r, n, l);
+        let bt = random(&mut r, l, n);
+        let c0 = random(&mut r, n, n);
+        let mut want = c0.clone();
+        want.view_mut((j0, j0), (n - j0, width)).gemm(
+            1.0,
+            &a.rows(j0, n - j0),
+            &bt.columns(j0, width),
+            0.9,
+        );
+        let mut c = c0.clone();
+        gemm(
+            Isa::detect(),
+            (n - j0, width, l),
+            0.9,
+            &mut c.as_mut_slice()[j0 + j0 * n..],
+            n,
+            Cm {
+                data: &a.as_slice()[j0..],
+                ld: n,
+            },
+            Cm {
+                data: &bt.as_slice()[j0 * l..],
+                ld: l,
+            },
+        );
+        for j in 0..n {
+            for i in 0..n {
+                let inside = (j0..j0 + width).contains(&j) && i >= j0;
+                if inside {
+                    assert!((c[(i, j)] - want[(i, j)]).abs() < 1e-12);
+                } else {
+                    assert_eq!(c[(i, j)].to_bits(), c0[(i, j)].to_bits());
+                }
+            }
+        }
+    }
+}
