@@ -26,7 +26,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .compile_fds(fds)?;
 
     // The fingerprint: SHA-256 over the simulator's sources (the `common`
-    // crate), the protocol file and the target architecture, so that two
+    // crate), the protocol file, the locked versions of the crates that
+    // shape its numbers and the target architecture, so that two
     // builds whose simulations could differ never accept each other's work.
     let common = manifest.join("../common");
     let mut files = Vec::new();
@@ -44,11 +45,49 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         hasher.update([0u8]);
     }
     println!("cargo:rerun-if-changed={}", common.join("src").display());
+    // The versions of the crates whose numbers the simulation uses (the
+    // sin/cos/exp of `libm`, the random streams, the eigenvalue solver), as
+    // Cargo.lock pins them: another version may compute other bits.
+    let lock = manifest.join("../Cargo.lock");
+    println!("cargo:rerun-if-changed={}", lock.display());
+    if let Ok(text) = std::fs::read_to_string(&lock) {
+        for pin in value_crates(&text) {
+            hasher.update(pin.as_bytes());
+            hasher.update([0u8]);
+        }
+    }
     hasher.update(std::env::var("CARGO_CFG_TARGET_ARCH").unwrap_or_default());
     let digest = hasher.finalize();
     let hex: String = digest[..8].iter().map(|b| format!("{b:02x}")).collect();
     println!("cargo:rustc-env=TOLMAN_SIM_FINGERPRINT=sim-{hex}");
     Ok(())
+}
+
+/// `name version` of each locked package among the simulation's
+/// value-shaping dependencies, in lock order.
+fn value_crates(lock: &str) -> Vec<String> {
+    const CRATES: &[&str] = &[
+        "libm",
+        "rand",
+        "rand_core",
+        "rand_chacha",
+        "rand_distr",
+        "nalgebra",
+    ];
+    let mut out = Vec::new();
+    let mut name: Option<&str> = None;
+    for line in lock.lines() {
+        if line.starts_with("[[package]]") {
+            name = None;
+        } else if let Some(v) = line.strip_prefix("name = ") {
+            name = Some(v.trim_matches('"'));
+        } else if let (Some(n), Some(v)) = (name, line.strip_prefix("version = ")) {
+            if CRATES.contains(&n) {
+                out.push(format!("{n} {}", v.trim_matches('"')));
+            }
+        }
+    }
+    out
 }
 
 fn collect_rs(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {

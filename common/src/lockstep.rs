@@ -627,11 +627,38 @@ pub fn run_lanes(
     epochs: &[PreparedEpoch],
     controller: &mut dyn LaneController,
 ) -> (Vec<EpochOutcome>, u64) {
-    let isa = controller.isa();
-    let mut result = None;
-    dispatch!(isa, || result =
-        Some(run_lanes_body(spec, epochs, controller)));
-    result.expect("the dispatched body ran")
+    // Named target-feature functions rather than `dispatch!`'s closure: a
+    // closure this large is not always inlined into its target-feature
+    // wrapper, and then runs compiled for the baseline (it did, at a cost of
+    // a quarter of a table1 run's speed); `#[inline(always)]` on
+    // `run_lanes_body` is always honoured.
+    #[cfg(target_arch = "x86_64")]
+    {
+        type Out = (Vec<EpochOutcome>, u64);
+        #[target_feature(enable = "avx512f")]
+        unsafe fn avx512(
+            s: &ExperimentSpec,
+            e: &[PreparedEpoch],
+            c: &mut dyn LaneController,
+        ) -> Out {
+            run_lanes_body(s, e, c)
+        }
+        #[target_feature(enable = "avx2")]
+        unsafe fn avx2(s: &ExperimentSpec, e: &[PreparedEpoch], c: &mut dyn LaneController) -> Out {
+            run_lanes_body(s, e, c)
+        }
+        match controller.isa() {
+            // SAFETY: `Isa::detect` returned these only when the CPU has
+            // the feature.
+            Isa::Avx512 => unsafe { avx512(spec, epochs, controller) },
+            Isa::Avx2 => unsafe { avx2(spec, epochs, controller) },
+            Isa::Baseline => run_lanes_body(spec, epochs, controller),
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        run_lanes_body(spec, epochs, controller)
+    }
 }
 
 #[inline(always)]
