@@ -232,8 +232,9 @@ pub fn step(
 
 /// [`step`] given `sc = sin_cos(pose.theta)`, also returning the new
 /// heading's `sin_cos` when [`advance_sc`] knows it: bitwise the same
-/// outcome as [`step`].
-#[inline]
+/// outcome as [`step`]. Inlined into the epoch loops (its arguments, just
+/// computed, then stay in registers instead of stalling on a reload).
+#[inline(always)]
 pub fn step_sc(
     maze: &Maze,
     robot: &RobotSpec,
