@@ -93,6 +93,22 @@ impl Isa {
         }
         Isa::Baseline
     }
+
+    /// Every instruction set this CPU can run the kernels with, baseline
+    /// first (what the bitwise-across-ISAs tests loop over).
+    pub fn available() -> Vec<Isa> {
+        let mut v = vec![Isa::Baseline];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                v.push(Isa::Avx2);
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                v.push(Isa::Avx512);
+            }
+        }
+        v
+    }
 }
 
 /// Run `body` compiled for `isa` (the body must be `#[inline(always)]` code
@@ -830,14 +846,7 @@ mod tests {
         let exp = Experiment::new(spec, 11).unwrap();
         let spec = exp.spec();
         let lane_ctx = LaneContext::new(&spec.controller, exp.context()).unwrap();
-        let mut isas = vec![Isa::Baseline];
-        if Isa::detect() != Isa::Baseline {
-            isas.push(Isa::detect());
-        }
-        #[cfg(target_arch = "x86_64")]
-        if Isa::detect() == Isa::Avx512 {
-            isas.push(Isa::Avx2);
-        }
+        let isas = Isa::available();
         let mut frozen_and_not = (0, 0);
         for (gi, g) in genomes(&spec.controller, n_genomes, scale)
             .iter()

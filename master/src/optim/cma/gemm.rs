@@ -144,20 +144,6 @@ mod tests {
         DMatrix::from_fn(m, n, |_, _| r.random_range(-1.0..1.0))
     }
 
-    fn isas() -> Vec<Isa> {
-        let mut v = vec![Isa::Baseline];
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx2") {
-                v.push(Isa::Avx2);
-            }
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                v.push(Isa::Avx512);
-            }
-        }
-        v
-    }
-
     #[test]
     fn gemm_matches_nalgebra_and_is_bitwise_the_same_on_every_isa() {
         let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(4);
@@ -169,7 +155,7 @@ mod tests {
                 let mut want = c0.clone();
                 want.gemm(1.0, &a, &b, beta);
                 let mut first: Option<DMatrix<f64>> = None;
-                for isa in isas() {
+                for isa in Isa::available() {
                     let mut c = c0.clone();
                     gemm_mat(isa, beta, &mut c, &a, &b);
                     let err = (&c - &want).abs().max();
