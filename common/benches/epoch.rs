@@ -161,5 +161,60 @@ fn bench_lockstep(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_epochs, bench_controller_step, bench_lockstep);
+/// One step of each lane controller alone over [`LANES`] epochs (no
+/// sensing, no kinematics): the controller's share of a lockstep step.
+fn bench_lane_controller_step(c: &mut Criterion) {
+    use common::lockstep::{build_lanes, Isa, LaneContext, LANES};
+    let mut group = c.benchmark_group("lane_controller_step");
+    let cases = [
+        (
+            "esn100",
+            ControllerSpec::Esn(EsnSpec::default()),
+            Genome::Dense(vec![0.01; 200]),
+        ),
+        (
+            "mlp",
+            ControllerSpec::Mlp(MlpSpec::default()),
+            Genome::Dense(vec![0.1; 46]),
+        ),
+        (
+            "neat50",
+            ControllerSpec::Neat(NeatSpec::default()),
+            Genome::Neat(random_desc(50, 5, 7)),
+        ),
+    ];
+    let sensors: [[f32; LANES]; 8] =
+        std::array::from_fn(|k| std::array::from_fn(|l| ((k * 7 + l * 3) % 11) as f32 / 11.0));
+    for (name, controller, genome) in cases {
+        let (exp, _) = setup(controller);
+        let lane_ctx =
+            LaneContext::new(&exp.spec().controller, exp.context()).expect("valid context");
+        let mut ctl = build_lanes(
+            &exp.spec().controller,
+            exp.context(),
+            &lane_ctx,
+            &genome,
+            Isa::detect(),
+        )
+        .expect("valid genome");
+        let live = [true; LANES];
+        let mut wheels = [[0.0f32; LANES]; 2];
+        group.throughput(criterion::Throughput::Elements(LANES as u64));
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                ctl.step(black_box(&sensors), &live, &mut wheels);
+                black_box(wheels[0][0])
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(
+    benches,
+    bench_epochs,
+    bench_controller_step,
+    bench_lockstep,
+    bench_lane_controller_step
+);
 criterion_main!(benches);

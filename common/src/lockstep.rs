@@ -49,6 +49,18 @@ pub const LANES: usize = 16;
 /// One `f32` per lane.
 pub type Lanes = [f32; LANES];
 
+/// [`Lanes`] on a 64-byte boundary, for the state vectors read back in the
+/// hot loops: a 16-lane load from an address that is not a multiple of 64
+/// straddles two cache lines, and a `Vec<Lanes>` is only 4-byte aligned.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C, align(64))]
+struct Aligned(Lanes);
+
+impl Aligned {
+    /// Every lane `0`.
+    const ZERO: Aligned = Aligned([0.0; LANES]);
+}
+
 /// A controller stepping [`LANES`] independent copies of itself (one per
 /// epoch) at once.
 pub trait LaneController {
@@ -264,8 +276,8 @@ pub struct EsnLanes<'a> {
     t: &'a EsnTables,
     w_out: Vec<f32>,
     direct: Option<([f32; N_WHEELS * N_SENSORS], [f32; N_WHEELS])>,
-    x: Vec<Lanes>,
-    next: Vec<Lanes>,
+    x: Vec<Aligned>,
+    next: Vec<Aligned>,
     isa: Isa,
 }
 
@@ -294,12 +306,22 @@ impl<'a> EsnLanes<'a> {
             wd.copy_from_slice(&d[..N_WHEELS * N_SENSORS]);
             (wd, [d[N_WHEELS * N_SENSORS], d[N_WHEELS * N_SENSORS + 1]])
         });
+        // Each output's readout padded with zero weights to a multiple of
+        // eight, against state rows that stay zero: a padding term adds `+0`
+        // to a partial sum that cannot be `-0` (see [`RowGroup`]), so the
+        // readout's arithmetic is unchanged and needs no remainder loop.
+        let padded = n.div_ceil(8) * 8;
+        debug_assert!(t.cols.iter().flatten().all(|&c| (c as usize) < n));
+        let mut w_out = vec![0.0f32; N_WHEELS * padded];
+        for (o, w) in w_out.chunks_exact_mut(padded).enumerate() {
+            w[..n].copy_from_slice(&g[o * n..(o + 1) * n]);
+        }
         Ok(Self {
             t,
-            w_out: g[..N_WHEELS * n].to_vec(),
+            w_out,
             direct,
-            x: vec![[0.0; LANES]; n],
-            next: vec![[0.0; LANES]; n],
+            x: vec![Aligned::ZERO; padded],
+            next: vec![Aligned::ZERO; padded],
             isa,
         })
     }
@@ -307,15 +329,21 @@ impl<'a> EsnLanes<'a> {
     #[inline(always)]
     fn step_body(&mut self, sensors: &[Lanes; N_SENSORS], wheels: &mut [Lanes; N_WHEELS]) {
         let t = self.t;
-        let n = t.n;
+        let padded = self.x.len();
         for g in &t.groups {
             let mut acc = [[0.0f32; LANES]; ROWS];
             for (w, s) in g.w_in.iter().zip(sensors) {
                 axpy_rows(&mut acc, w, [s; ROWS]);
             }
             let (lo, hi) = (g.start as usize, g.end as usize);
+            let x = self.x.as_slice();
             for (c, v) in t.cols[lo..hi].iter().zip(&t.vals[lo..hi]) {
-                let xs: [&Lanes; ROWS] = std::array::from_fn(|r| &self.x[c[r] as usize]);
+                // SAFETY: every column is below `n` (validated by
+                // `EsnTables::new`, which built `cols`), and `x` holds at
+                // least `n` rows (`EsnLanes::new`); `t` is borrowed
+                // immutably for `self`'s lifetime, so `cols` cannot change.
+                let xs: [&Lanes; ROWS] =
+                    std::array::from_fn(|r| unsafe { &x.get_unchecked(c[r] as usize).0 });
                 axpy_rows(&mut acc, v, xs);
             }
             // All eight `tanh`s first (independent chains the CPU overlaps),
@@ -323,26 +351,21 @@ impl<'a> EsnLanes<'a> {
             let y: [Lanes; ROWS] = std::array::from_fn(|r| tanh_lanes(&acc[r]));
             for (&row, y) in g.rows.iter().zip(&y) {
                 if let Some(out) = self.next.get_mut(row as usize) {
-                    *out = *y;
+                    *out = Aligned(*y);
                 }
             }
         }
         std::mem::swap(&mut self.x, &mut self.next);
         for (o, (wheel, w_out)) in wheels
             .iter_mut()
-            .zip(self.w_out.chunks_exact(n))
+            .zip(self.w_out.chunks_exact(padded))
             .enumerate()
         {
             // `p[j % 8] += w_j x_j` in `j` order, eight at a time.
             let mut p = [[0.0f32; LANES]; 8];
-            let (w_main, w_rest) = w_out.split_at(n - n % 8);
-            let (x_main, x_rest) = self.x.split_at(n - n % 8);
-            for (w, x) in w_main.chunks_exact(8).zip(x_main.chunks_exact(8)) {
+            for (w, x) in w_out.chunks_exact(8).zip(self.x.chunks_exact(8)) {
                 let w: &[f32; 8] = w.try_into().expect("chunks of 8");
-                axpy_rows(&mut p, w, std::array::from_fn(|r| &x[r]));
-            }
-            for (j, (w, x)) in w_rest.iter().zip(x_rest).enumerate() {
-                axpy(&mut p[j], *w, x);
+                axpy_rows(&mut p, w, std::array::from_fn(|r| &x[r].0));
             }
             let mut acc = [0.0f32; LANES];
             for l in 0..LANES {
@@ -364,7 +387,7 @@ impl<'a> EsnLanes<'a> {
 
 impl LaneController for EsnLanes<'_> {
     fn reset(&mut self) {
-        self.x.iter_mut().for_each(|v| *v = [0.0; LANES]);
+        self.x.iter_mut().for_each(|v| *v = Aligned::ZERO);
     }
 
     fn step(

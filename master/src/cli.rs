@@ -109,7 +109,9 @@ pub struct ClusterArgs {
     /// Client key for mutual TLS.
     #[arg(long, requires = "tls_cert")]
     pub tls_key: Option<PathBuf>,
-    /// Threads of the in-process pool (default: all cores).
+    /// Threads of the in-process pool (default: all cores). With several
+    /// runs to do, in-process runs go side by side, one thread each (runs
+    /// are independent, so the numbers are the same either way).
     #[arg(long)]
     pub threads: Option<usize>,
 }
@@ -311,38 +313,56 @@ pub fn evaluator(cluster: &ClusterArgs) -> Result<Box<dyn Evaluator>> {
     Ok(Box::new(crate::eval::Farm::connect(config)?))
 }
 
+/// A run still to do: its configuration, index, place in the session
+/// (1-based) and folder.
+struct PendingRun<'a> {
+    cfg: &'a RunConfig,
+    index: u32,
+    place: u64,
+    dir: PathBuf,
+}
+
 fn execute(out: &Path, session: &Session, cluster: &ClusterArgs) -> Result<()> {
-    let mut evaluator = evaluator(cluster)?;
     let total: u64 = session.configs.iter().map(|c| u64::from(c.run.runs)).sum();
-    let mut done = 0u64;
+    let mut pending = Vec::new();
+    let mut place = 0u64;
     for cfg in &session.configs {
         for k in 0..cfg.run.runs {
-            done += 1;
+            place += 1;
             let dir = run::run_dir(out, cfg, k);
             if dir.join("champion.json").exists() && is_finished(&dir) {
                 tracing::info!(config = %cfg.name, run = k, "already finished, skipped");
                 continue;
             }
-            let mut progress = Progress::new(
-                &format!("{} run {k} ({done}/{total})", cfg.name),
-                cfg.run.budget,
-            );
-            let champion = run::run_one(cfg, k, &dir, evaluator.as_mut(), &mut progress)
-                .with_context(|| {
-                    format!(
-                        "{} run {k} (its checkpoint is in {})",
-                        cfg.name,
-                        dir.display()
-                    )
-                })?;
-            progress.finish(&champion.final_test);
+            pending.push(PendingRun {
+                cfg,
+                index: k,
+                place,
+                dir,
+            });
         }
     }
-    let stats = evaluator.stats();
-    if !cluster.workers.is_empty() {
-        println!("workers ({}):", evaluator.describe());
-        for w in &stats {
-            println!("  {w}");
+    let threads = match cluster.threads {
+        _ if !cluster.workers.is_empty() => 1, // the farm's workers parallelise
+        Some(0) => bail!("--threads must be at least 1"),
+        Some(n) => n,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let slots = threads.min(pending.len());
+    if slots > 1 {
+        run_side_by_side(&pending, total, slots, threads / slots)?;
+    } else {
+        let mut evaluator = evaluator(cluster)?;
+        for p in &pending {
+            let mut progress = Progress::new(&run_label(p, total), p.cfg.run.budget, None);
+            let champion = run_pending(p, evaluator.as_mut(), &mut progress)?;
+            progress.finish(&champion.final_test);
+        }
+        if !cluster.workers.is_empty() {
+            println!("workers ({}):", evaluator.describe());
+            for w in &evaluator.stats() {
+                println!("  {w}");
+            }
         }
     }
     let written = crate::report::write_report(out)?;
@@ -351,6 +371,71 @@ fn execute(out: &Path, session: &Session, cluster: &ClusterArgs) -> Result<()> {
         println!("  {}", p.display());
     }
     Ok(())
+}
+
+fn run_label(p: &PendingRun, total: u64) -> String {
+    format!("{} run {} ({}/{total})", p.cfg.name, p.index, p.place)
+}
+
+fn run_pending(
+    p: &PendingRun,
+    evaluator: &mut dyn Evaluator,
+    progress: &mut Progress,
+) -> Result<run::ChampionFile> {
+    run::run_one(p.cfg, p.index, &p.dir, evaluator, progress).with_context(|| {
+        format!(
+            "{} run {} (its checkpoint is in {})",
+            p.cfg.name,
+            p.index,
+            p.dir.display()
+        )
+    })
+}
+
+/// In-process runs side by side: `slots` threads, each with its own pool of
+/// `per_slot` threads, take the pending runs in order. A run's numbers do
+/// not depend on its pool, so this changes only the wall time: one run's
+/// generation barrier (CMA-ES waits for its slowest genome) no longer idles
+/// the other cores. After a failure no new run starts; the others finish
+/// and the first error is returned.
+fn run_side_by_side(
+    pending: &[PendingRun],
+    total: u64,
+    slots: usize,
+    per_slot: usize,
+) -> Result<()> {
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let bars = indicatif::MultiProgress::new();
+    let slot = || -> Result<()> {
+        let mut pool = crate::eval::LocalPool::new(Some(per_slot.max(1)))?;
+        while !failed.load(Ordering::SeqCst) {
+            let Some(p) = pending.get(next.fetch_add(1, Ordering::SeqCst)) else {
+                break;
+            };
+            let mut progress = Progress::new(&run_label(p, total), p.cfg.run.budget, Some(&bars));
+            match run_pending(p, &mut pool, &mut progress) {
+                Ok(champion) => progress.finish(&champion.final_test),
+                Err(e) => {
+                    failed.store(true, Ordering::SeqCst);
+                    return Err(e);
+                }
+            }
+        }
+        Ok(())
+    };
+    let outcomes: Vec<Result<()>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..slots).map(|_| s.spawn(slot)).collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("a run's thread panicked")))
+            })
+            .collect()
+    });
+    outcomes.into_iter().collect()
 }
 
 fn is_finished(dir: &Path) -> bool {

@@ -4,7 +4,7 @@
 
 use std::io::IsTerminal;
 
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use crate::run::stats::TestStats;
 use crate::run::{GenerationEvent, Observer};
@@ -28,10 +28,14 @@ pub struct Progress {
 }
 
 impl Progress {
-    /// A bar when stderr is a terminal, plain lines otherwise.
-    pub fn new(label: &str, budget: u64) -> Self {
+    /// A bar when stderr is a terminal (in `group`, when runs go side by
+    /// side), plain lines otherwise.
+    pub fn new(label: &str, budget: u64, group: Option<&MultiProgress>) -> Self {
         let bar = std::io::stderr().is_terminal().then(|| {
-            let bar = ProgressBar::new(budget);
+            let bar = match group {
+                Some(g) => g.add(ProgressBar::new(budget)),
+                None => ProgressBar::new(budget),
+            };
             bar.set_style(
                 ProgressStyle::with_template(
                     "{prefix} [{bar:30.cyan/blue}] {pos}/{len} evals  {per_sec}  eta {eta}  {msg}",

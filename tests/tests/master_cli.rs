@@ -158,3 +158,45 @@ fn master_binary_survives_a_killed_worker_with_identical_files() {
     );
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn runs_side_by_side_in_process_give_the_files_of_runs_one_after_another() {
+    let root = scratch("side-by-side");
+    let cfg = root.join("short.toml");
+    std::fs::write(&cfg, CONFIG.replace("budget = 3000", "budget = 1500")).unwrap();
+    let run = |out: &Path, threads: &str| {
+        let o = master(&cfg, out, &[])
+            .args(["--runs", "3", "--threads", threads])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let one = root.join("one");
+    let log = run(&one, "1");
+    let pos = |log: &str, what: &str| {
+        log.find(what)
+            .unwrap_or_else(|| panic!("{what:?} not in the log:\n{log}"))
+    };
+    assert!(
+        pos(&log, "short run 0 (1/3): done") < pos(&log, "short run 1 (2/3): started"),
+        "one thread: one run after another\n{log}"
+    );
+    let two = root.join("two");
+    let log = run(&two, "2");
+    assert!(
+        pos(&log, "short run 1 (2/3): started") < pos(&log, "short run 0 (1/3): done"),
+        "two threads: the second run starts before the first is done\n{log}"
+    );
+    for k in 0..3 {
+        for f in FILES {
+            let path = |out: &Path| out.join(format!("short/run-{k}")).join(f);
+            let (a, b) = (std::fs::read(path(&one)), std::fs::read(path(&two)));
+            assert!(
+                a.as_ref().unwrap() == b.as_ref().unwrap(),
+                "run {k}: {f} differs between sequential and side-by-side runs"
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}
