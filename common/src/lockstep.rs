@@ -171,6 +171,16 @@ fn axpy_rows(acc: &mut [Lanes; ROWS], w: &[f32; ROWS], x: [&Lanes; ROWS]) {
     rows!(0 1 2 3 4 5 6 7);
 }
 
+/// `acc[r][l] += p[r][l]` for every row and lane, written out like
+/// [`axpy_rows`].
+#[inline(always)]
+fn add_rows(acc: &mut [Lanes; ROWS], p: [&Lanes; ROWS]) {
+    macro_rules! rows {
+        ($($r:literal)*) => { $( for l in 0..LANES { acc[$r][l] += p[$r][l]; } )* };
+    }
+    rows!(0 1 2 3 4 5 6 7);
+}
+
 /// `tanh` of every lane.
 #[inline(always)]
 fn tanh_lanes(a: &Lanes) -> Lanes {
@@ -214,6 +224,15 @@ pub struct EsnTables {
     groups: Vec<RowGroup>,
     cols: Vec<[u32; ROWS]>,
     vals: Vec<[f32; ROWS]>,
+    /// `a` when every `f32` value of `W` is `±a` (the paper's reservoirs
+    /// are): then `signed` replaces `cols` and `vals`.
+    magnitude: Option<f32>,
+    /// Entry `e` of each row as an index into `[a·x, -(a·x), 0]` (`j`,
+    /// `N + j`, `2N` for padding). IEEE rounding is symmetric, so
+    /// `(-a)·x_j` is bitwise `-(a·x_j)`: adding the looked-up product is
+    /// the reference's `acc + w·x_j` exactly, with one multiplication per
+    /// column and step instead of one per non-zero.
+    signed: Vec<[u32; ROWS]>,
 }
 
 impl EsnTables {
@@ -259,12 +278,42 @@ impl EsnTables {
                 end: cols.len() as u32,
             });
         }
+        let first = reservoir.w.first().map(|&(_, _, v)| (v as f32).abs());
+        let magnitude = first.filter(|&a| {
+            reservoir
+                .w
+                .iter()
+                .all(|&(_, _, v)| (v as f32).abs().to_bits() == a.to_bits())
+        });
+        let mut signed = Vec::new();
+        if magnitude.is_some() {
+            for g in &groups {
+                for e in g.start as usize..g.end as usize {
+                    signed.push(std::array::from_fn(|r| {
+                        let row = g.rows[r];
+                        let len = by_row.get(row as usize).map_or(0, Vec::len);
+                        if e - (g.start as usize) < len {
+                            let (c, v) = (cols[e][r], vals[e][r]);
+                            if v.is_sign_negative() {
+                                n as u32 + c
+                            } else {
+                                c
+                            }
+                        } else {
+                            2 * n as u32
+                        }
+                    }));
+                }
+            }
+        }
         Ok(Self {
             n,
             direct_links: spec.direct_links,
             groups,
             cols,
             vals,
+            magnitude,
+            signed,
         })
     }
 }
@@ -278,6 +327,8 @@ pub struct EsnLanes<'a> {
     direct: Option<([f32; N_WHEELS * N_SENSORS], [f32; N_WHEELS])>,
     x: Vec<Aligned>,
     next: Vec<Aligned>,
+    /// `[a·x, -(a·x), 0]` when `W`'s values are `±a` (else empty).
+    ax: Vec<Aligned>,
     isa: Isa,
 }
 
@@ -322,6 +373,10 @@ impl<'a> EsnLanes<'a> {
             direct,
             x: vec![Aligned::ZERO; padded],
             next: vec![Aligned::ZERO; padded],
+            ax: match t.magnitude {
+                Some(_) => vec![Aligned::ZERO; 2 * n + 1],
+                None => Vec::new(),
+            },
             isa,
         })
     }
@@ -330,21 +385,50 @@ impl<'a> EsnLanes<'a> {
     fn step_body(&mut self, sensors: &[Lanes; N_SENSORS], wheels: &mut [Lanes; N_WHEELS]) {
         let t = self.t;
         let padded = self.x.len();
+        if let Some(a) = t.magnitude {
+            let n = t.n;
+            let (pos, neg) = self.ax.split_at_mut(n);
+            for ((p, m), x) in pos.iter_mut().zip(neg.iter_mut()).zip(&self.x[..n]) {
+                let mut ax = [0.0f32; LANES];
+                let mut minus = [0.0f32; LANES];
+                for l in 0..LANES {
+                    ax[l] = a * x.0[l];
+                    minus[l] = -ax[l];
+                }
+                // Whole-vector stores: the loads that follow read them
+                // back 64 bytes at a time.
+                (p.0, m.0) = (ax, minus);
+            }
+        }
         for g in &t.groups {
             let mut acc = [[0.0f32; LANES]; ROWS];
             for (w, s) in g.w_in.iter().zip(sensors) {
                 axpy_rows(&mut acc, w, [s; ROWS]);
             }
             let (lo, hi) = (g.start as usize, g.end as usize);
-            let x = self.x.as_slice();
-            for (c, v) in t.cols[lo..hi].iter().zip(&t.vals[lo..hi]) {
-                // SAFETY: every column is below `n` (validated by
-                // `EsnTables::new`, which built `cols`), and `x` holds at
-                // least `n` rows (`EsnLanes::new`); `t` is borrowed
-                // immutably for `self`'s lifetime, so `cols` cannot change.
-                let xs: [&Lanes; ROWS] =
-                    std::array::from_fn(|r| unsafe { &x.get_unchecked(c[r] as usize).0 });
-                axpy_rows(&mut acc, v, xs);
+            if t.magnitude.is_some() {
+                let ax = self.ax.as_slice();
+                for c in &t.signed[lo..hi] {
+                    // SAFETY: `signed` holds indices below `2N + 1`
+                    // (columns are validated below `N` by
+                    // `EsnTables::new`, which built it), and `ax` has
+                    // `2N + 1` rows whenever `magnitude` is set
+                    // (`EsnLanes::new`); `t` is borrowed immutably for
+                    // `self`'s lifetime.
+                    let ps: [&Lanes; ROWS] =
+                        std::array::from_fn(|r| unsafe { &ax.get_unchecked(c[r] as usize).0 });
+                    add_rows(&mut acc, ps);
+                }
+            } else {
+                let x = self.x.as_slice();
+                for (c, v) in t.cols[lo..hi].iter().zip(&t.vals[lo..hi]) {
+                    // SAFETY: every column is below `N` (validated by
+                    // `EsnTables::new`, which built `cols`), and `x` holds
+                    // at least `N` rows (`EsnLanes::new`).
+                    let xs: [&Lanes; ROWS] =
+                        std::array::from_fn(|r| unsafe { &x.get_unchecked(c[r] as usize).0 });
+                    axpy_rows(&mut acc, v, xs);
+                }
             }
             // All eight `tanh`s first (independent chains the CPU overlaps),
             // then the stores; an unused slot's value is dropped.
@@ -866,7 +950,11 @@ mod tests {
             ..ExperimentSpec::default()
         };
         spec.epoch.epochs = k;
-        let exp = Experiment::new(spec, 11).unwrap();
+        assert_bitwise_in(&Experiment::new(spec, 11).unwrap(), n_genomes, scale);
+    }
+
+    /// [`assert_bitwise`] in a given experiment.
+    fn assert_bitwise_in(exp: &Experiment, n_genomes: usize, scale: f64) {
         let spec = exp.spec();
         let lane_ctx = LaneContext::new(&spec.controller, exp.context()).unwrap();
         let isas = Isa::available();
@@ -935,6 +1023,36 @@ mod tests {
         });
         // 21 epochs: one full group and one of 5 lanes.
         assert_bitwise(c, 8, 0.5, 21);
+    }
+
+    #[test]
+    fn lockstep_esn_takes_the_products_once_per_column_only_for_plus_minus_a_reservoirs() {
+        let exp = Experiment::new(ExperimentSpec::default(), 11).unwrap();
+        let ControllerSpec::Esn(esn) = exp.spec().controller.clone() else {
+            unreachable!("the default controller is the ESN")
+        };
+        let tables = |exp: &Experiment| {
+            let ControllerContext::Esn(r) = exp.context() else {
+                unreachable!("an ESN experiment has a reservoir")
+            };
+            EsnTables::new(&esn, r).unwrap()
+        };
+        let t = tables(&exp);
+        let a = t.magnitude.expect("the paper's reservoir is ±a");
+        assert!(a > 0.0 && t.signed.len() == t.cols.len());
+        // A reservoir whose values are not all ±a takes the general path,
+        // and both paths are bitwise the reference.
+        let parts = exp.into_parts();
+        let ControllerContext::Esn(mut r) = parts.context else {
+            unreachable!("an ESN experiment has a reservoir")
+        };
+        for (k, e) in r.w.iter_mut().enumerate() {
+            e.2 *= 1.0 + 0.25 * (k % 3) as f64;
+        }
+        let varied = Experiment::from_parts(parts.spec, ControllerContext::Esn(r)).unwrap();
+        let t = tables(&varied);
+        assert!(t.magnitude.is_none() && t.signed.is_empty());
+        assert_bitwise_in(&varied, 8, 0.5);
     }
 
     #[test]
