@@ -210,8 +210,64 @@ fn bench_lane_controller_step(c: &mut Criterion) {
     group.finish();
 }
 
+/// A batch of moving ESN genomes (random readouts: robots that freeze at
+/// different steps), through the pooled lanes of `evaluate_prepared` and
+/// through one lockstep group per genome; throughput in robot-steps
+/// actually simulated.
+fn bench_esn_batch(c: &mut Criterion) {
+    use common::eval::{evaluate_controller, evaluate_prepared};
+    use common::lockstep::{build_lanes, evaluate_lockstep, Isa};
+    let exp = Experiment::new(ExperimentSpec::default(), SEED).expect("the default spec is valid");
+    let spec = exp.spec();
+    let k = spec.epoch.epochs as usize;
+    let prepared = PreparedEpoch::all(spec, &epochs(spec, SEED, "bench", 0, k))
+        .expect("drawn epochs are valid");
+    let genomes: Vec<Genome> = (0..12)
+        .map(|i| {
+            Genome::Dense(
+                (0..200)
+                    .map(|j| 0.3 * (((i * 37 + j * 11) % 23) as f64 / 11.0 - 1.0))
+                    .collect(),
+            )
+        })
+        .collect();
+    let steps: u64 = genomes
+        .iter()
+        .map(|g| {
+            let mut ctl = build(&spec.controller, exp.context(), g).expect("valid genome");
+            evaluate_controller(spec, &prepared, ctl.as_mut())
+                .outcomes
+                .iter()
+                .map(|o| u64::from(o.collided_at.unwrap_or(spec.epoch.steps)))
+                .sum::<u64>()
+        })
+        .sum();
+    let mut group = c.benchmark_group("esn_batch_12_moving");
+    group.throughput(criterion::Throughput::Elements(steps));
+    group.bench_function("pooled_lanes", |b| {
+        b.iter(|| black_box(evaluate_prepared(&exp, &prepared, &genomes).expect("valid batch")))
+    });
+    group.bench_function("lockstep_per_genome", |b| {
+        b.iter(|| {
+            for g in &genomes {
+                let mut ctl = build_lanes(
+                    &spec.controller,
+                    exp.context(),
+                    exp.lane_context(),
+                    g,
+                    Isa::detect(),
+                )
+                .expect("valid genome");
+                black_box(evaluate_lockstep(spec, &prepared, ctl.as_mut()));
+            }
+        })
+    });
+    group.finish();
+}
+
 criterion_group!(
     benches,
+    bench_esn_batch,
     bench_epochs,
     bench_controller_step,
     bench_lockstep,

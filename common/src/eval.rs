@@ -11,7 +11,7 @@ use crate::epoch::{run_epoch, EpochDesc, EpochError, EpochOutcome, PreparedEpoch
 use crate::experiment::Experiment;
 use crate::fitness::mean_fitness;
 use crate::genome::Genome;
-use crate::lockstep::{build_lanes, evaluate_lockstep, Isa};
+use crate::lockstep::{build_lanes, evaluate_esn_batch, evaluate_lockstep, Isa};
 use crate::spec::ExperimentSpec;
 
 /// One genome's evaluation.
@@ -56,6 +56,19 @@ pub fn evaluate_batch(
     evaluate_prepared(exp, &prepared, genomes)
 }
 
+/// How many genomes each task of a parallel evaluation over `threads`
+/// threads should take: all of them on one thread; else about two tasks per
+/// thread, so that the lanes of a task are shared by several genomes (see
+/// [`crate::lockstep::evaluate_esn_batch`]) while the threads stay balanced.
+/// Results do not depend on it.
+pub fn parallel_chunk(genomes: usize, threads: usize) -> usize {
+    if threads <= 1 {
+        genomes.max(1)
+    } else {
+        genomes.div_ceil(2 * threads).max(1)
+    }
+}
+
 /// [`evaluate_batch`] on epochs already prepared (so a caller that splits
 /// one generation into several batches can build the noise tables once).
 pub fn evaluate_prepared(
@@ -77,6 +90,11 @@ pub fn evaluate_prepared(
     // `crate::lockstep`).
     let lane_ctx = exp.lane_context();
     let isa = Isa::detect();
+    // ESN genomes share the lanes: an epoch whose robot froze hands its
+    // lane to the next (genome, epoch) of the batch.
+    if let Some(r) = evaluate_esn_batch(spec, exp.context(), lane_ctx, prepared, genomes, isa) {
+        return r.map_err(|(index, source)| EvalError::Genome { index, source });
+    }
     let mut controllers = genomes
         .iter()
         .enumerate()

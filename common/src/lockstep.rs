@@ -41,7 +41,7 @@ use crate::math::sin_cos;
 use crate::neat_net::steepened_sigmoid;
 use crate::robot::{command, start_pose, step_sc, Pose, StepOutcome};
 use crate::sensors::read_fast;
-use crate::spec::ExperimentSpec;
+use crate::spec::{ExperimentSpec, RobotSpec};
 
 /// Epochs run side by side (the paper's `K = 16`).
 pub const LANES: usize = 16;
@@ -318,73 +318,47 @@ impl EsnTables {
     }
 }
 
-/// An ESN over [`LANES`] epochs: same arithmetic per lane as
-/// [`crate::controller::esn::Esn`].
+/// The reservoir's state over [`LANES`] lanes, and its update: shared by
+/// [`EsnLanes`] (one genome) and [`EsnPool`] (a genome per lane; the update
+/// does not depend on the genome).
 #[derive(Debug, Clone)]
-pub struct EsnLanes<'a> {
+struct EsnState<'a> {
     t: &'a EsnTables,
-    w_out: Vec<f32>,
-    direct: Option<([f32; N_WHEELS * N_SENSORS], [f32; N_WHEELS])>,
+    /// `x(t)`, [`EsnState::padded`] rows (rows `N..` stay zero).
     x: Vec<Aligned>,
     next: Vec<Aligned>,
     /// `[a·x, -(a·x), 0]` when `W`'s values are `±a` (else empty).
     ax: Vec<Aligned>,
-    isa: Isa,
 }
 
-impl<'a> EsnLanes<'a> {
-    /// Build from the tables and a readout genome (layout of
-    /// [`crate::controller::esn`]), checking its length and values.
-    pub fn new(t: &'a EsnTables, genome: &[f64], isa: Isa) -> Result<Self, ControllerError> {
+impl<'a> EsnState<'a> {
+    fn new(t: &'a EsnTables) -> Self {
         let n = t.n;
-        let expected = N_WHEELS * n
-            + if t.direct_links {
-                crate::controller::esn::DIRECT_LINK_GENES
-            } else {
-                0
-            };
-        if genome.len() != expected {
-            return Err(ControllerError::WrongLength {
-                controller: "esn",
-                got: genome.len(),
-                expected,
-            });
-        }
-        let g = dense_f32(genome)?;
-        let direct = t.direct_links.then(|| {
-            let d = &g[N_WHEELS * n..];
-            let mut wd = [0.0f32; N_WHEELS * N_SENSORS];
-            wd.copy_from_slice(&d[..N_WHEELS * N_SENSORS]);
-            (wd, [d[N_WHEELS * N_SENSORS], d[N_WHEELS * N_SENSORS + 1]])
-        });
-        // Each output's readout padded with zero weights to a multiple of
-        // eight, against state rows that stay zero: a padding term adds `+0`
-        // to a partial sum that cannot be `-0` (see [`RowGroup`]), so the
-        // readout's arithmetic is unchanged and needs no remainder loop.
-        let padded = n.div_ceil(8) * 8;
+        let padded = Self::padded(n);
         debug_assert!(t.cols.iter().flatten().all(|&c| (c as usize) < n));
-        let mut w_out = vec![0.0f32; N_WHEELS * padded];
-        for (o, w) in w_out.chunks_exact_mut(padded).enumerate() {
-            w[..n].copy_from_slice(&g[o * n..(o + 1) * n]);
-        }
-        Ok(Self {
+        Self {
             t,
-            w_out,
-            direct,
             x: vec![Aligned::ZERO; padded],
             next: vec![Aligned::ZERO; padded],
             ax: match t.magnitude {
                 Some(_) => vec![Aligned::ZERO; 2 * n + 1],
                 None => Vec::new(),
             },
-            isa,
-        })
+        }
     }
 
+    /// `N` rounded up to a multiple of eight: the readout runs over padded
+    /// rows that stay zero, with zero weights (a padding term adds `+0` to
+    /// a partial sum that cannot be `-0`, see [`RowGroup`], so the
+    /// arithmetic is unchanged and needs no remainder loop).
+    fn padded(n: usize) -> usize {
+        n.div_ceil(8) * 8
+    }
+
+    /// `x ← tanh(W_in s + W x)` in every lane.
     #[inline(always)]
-    fn step_body(&mut self, sensors: &[Lanes; N_SENSORS], wheels: &mut [Lanes; N_WHEELS]) {
+    fn update(&mut self, sensors: &[Lanes; N_SENSORS]) {
         let t = self.t;
-        let padded = self.x.len();
         if let Some(a) = t.magnitude {
             let n = t.n;
             let (pos, neg) = self.ax.split_at_mut(n);
@@ -413,7 +387,7 @@ impl<'a> EsnLanes<'a> {
                     // (columns are validated below `N` by
                     // `EsnTables::new`, which built it), and `ax` has
                     // `2N + 1` rows whenever `magnitude` is set
-                    // (`EsnLanes::new`); `t` is borrowed immutably for
+                    // (`EsnState::new`); `t` is borrowed immutably for
                     // `self`'s lifetime.
                     let ps: [&Lanes; ROWS] =
                         std::array::from_fn(|r| unsafe { &ax.get_unchecked(c[r] as usize).0 });
@@ -424,7 +398,7 @@ impl<'a> EsnLanes<'a> {
                 for (c, v) in t.cols[lo..hi].iter().zip(&t.vals[lo..hi]) {
                     // SAFETY: every column is below `N` (validated by
                     // `EsnTables::new`, which built `cols`), and `x` holds
-                    // at least `N` rows (`EsnLanes::new`).
+                    // at least `N` rows (`EsnState::new`).
                     let xs: [&Lanes; ROWS] =
                         std::array::from_fn(|r| unsafe { &x.get_unchecked(c[r] as usize).0 });
                     axpy_rows(&mut acc, v, xs);
@@ -440,23 +414,126 @@ impl<'a> EsnLanes<'a> {
             }
         }
         std::mem::swap(&mut self.x, &mut self.next);
+    }
+
+    /// `p[j % 8] += w_j x_j` in `j` order, eight at a time, then the
+    /// documented tree sum; `w` holds the [`EsnState::padded`] weights of
+    /// one output (one `f32` for every lane, or one per lane).
+    #[inline(always)]
+    fn readout<W: LaneWeight>(&self, w: &[W]) -> Lanes {
+        let mut p = [[0.0f32; LANES]; 8];
+        for (w, x) in w.chunks_exact(8).zip(self.x.chunks_exact(8)) {
+            // Constant row indices, so that `p` stays in registers.
+            macro_rules! rows {
+                ($($r:literal)*) => { $(
+                    let wr = w[$r].lanes();
+                    for l in 0..LANES {
+                        p[$r][l] += wr[l] * x[$r].0[l];
+                    }
+                )* };
+            }
+            rows!(0 1 2 3 4 5 6 7);
+        }
+        let mut acc = [0.0f32; LANES];
+        for l in 0..LANES {
+            acc[l] = ((p[0][l] + p[1][l]) + (p[2][l] + p[3][l]))
+                + ((p[4][l] + p[5][l]) + (p[6][l] + p[7][l]));
+        }
+        acc
+    }
+}
+
+/// A readout weight as a lane vector.
+trait LaneWeight {
+    fn lanes(&self) -> Lanes;
+}
+
+impl LaneWeight for f32 {
+    #[inline(always)]
+    fn lanes(&self) -> Lanes {
+        [*self; LANES]
+    }
+}
+
+impl LaneWeight for Aligned {
+    #[inline(always)]
+    fn lanes(&self) -> Lanes {
+        self.0
+    }
+}
+
+/// The readout part of an ESN genome, checked and laid out: each output's
+/// `N` weights padded with zeros to [`EsnState::padded`], and the optional
+/// direct links and biases.
+#[derive(Debug, Clone)]
+struct EsnReadout {
+    w_out: Vec<f32>,
+    direct: Option<([f32; N_WHEELS * N_SENSORS], [f32; N_WHEELS])>,
+}
+
+impl EsnReadout {
+    fn new(t: &EsnTables, genome: &[f64]) -> Result<Self, ControllerError> {
+        let n = t.n;
+        let expected = N_WHEELS * n
+            + if t.direct_links {
+                crate::controller::esn::DIRECT_LINK_GENES
+            } else {
+                0
+            };
+        if genome.len() != expected {
+            return Err(ControllerError::WrongLength {
+                controller: "esn",
+                got: genome.len(),
+                expected,
+            });
+        }
+        let g = dense_f32(genome)?;
+        let direct = t.direct_links.then(|| {
+            let d = &g[N_WHEELS * n..];
+            let mut wd = [0.0f32; N_WHEELS * N_SENSORS];
+            wd.copy_from_slice(&d[..N_WHEELS * N_SENSORS]);
+            (wd, [d[N_WHEELS * N_SENSORS], d[N_WHEELS * N_SENSORS + 1]])
+        });
+        let padded = EsnState::padded(n);
+        let mut w_out = vec![0.0f32; N_WHEELS * padded];
+        for (o, w) in w_out.chunks_exact_mut(padded).enumerate() {
+            w[..n].copy_from_slice(&g[o * n..(o + 1) * n]);
+        }
+        Ok(Self { w_out, direct })
+    }
+}
+
+/// An ESN over [`LANES`] epochs: same arithmetic per lane as
+/// [`crate::controller::esn::Esn`].
+#[derive(Debug, Clone)]
+pub struct EsnLanes<'a> {
+    state: EsnState<'a>,
+    readout: EsnReadout,
+    isa: Isa,
+}
+
+impl<'a> EsnLanes<'a> {
+    /// Build from the tables and a readout genome (layout of
+    /// [`crate::controller::esn`]), checking its length and values.
+    pub fn new(t: &'a EsnTables, genome: &[f64], isa: Isa) -> Result<Self, ControllerError> {
+        Ok(Self {
+            state: EsnState::new(t),
+            readout: EsnReadout::new(t, genome)?,
+            isa,
+        })
+    }
+
+    #[inline(always)]
+    fn step_body(&mut self, sensors: &[Lanes; N_SENSORS], wheels: &mut [Lanes; N_WHEELS]) {
+        self.state.update(sensors);
+        let padded = self.state.x.len();
         for (o, (wheel, w_out)) in wheels
             .iter_mut()
-            .zip(self.w_out.chunks_exact(padded))
+            .zip(self.readout.w_out.chunks_exact(padded))
             .enumerate()
         {
-            // `p[j % 8] += w_j x_j` in `j` order, eight at a time.
-            let mut p = [[0.0f32; LANES]; 8];
-            for (w, x) in w_out.chunks_exact(8).zip(self.x.chunks_exact(8)) {
-                let w: &[f32; 8] = w.try_into().expect("chunks of 8");
-                axpy_rows(&mut p, w, std::array::from_fn(|r| &x[r].0));
-            }
-            let mut acc = [0.0f32; LANES];
-            for l in 0..LANES {
-                acc[l] = ((p[0][l] + p[1][l]) + (p[2][l] + p[3][l]))
-                    + ((p[4][l] + p[5][l]) + (p[6][l] + p[7][l]));
-            }
-            if let Some((wd, b)) = &self.direct {
+            let mut acc = self.state.readout(w_out);
+            if let Some((wd, b)) = &self.readout.direct {
                 for (w, s) in wd[o * N_SENSORS..(o + 1) * N_SENSORS].iter().zip(sensors) {
                     axpy(&mut acc, *w, s);
                 }
@@ -471,7 +548,7 @@ impl<'a> EsnLanes<'a> {
 
 impl LaneController for EsnLanes<'_> {
     fn reset(&mut self) {
-        self.x.iter_mut().for_each(|v| *v = Aligned::ZERO);
+        self.state.x.iter_mut().for_each(|v| *v = Aligned::ZERO);
     }
 
     fn step(
@@ -487,6 +564,267 @@ impl LaneController for EsnLanes<'_> {
     fn isa(&self) -> Isa {
         self.isa
     }
+}
+
+/// An ESN whose lanes may hold different genomes of one batch (the
+/// reservoir update does not depend on the genome; the readout takes one
+/// weight per lane): same arithmetic per lane as [`EsnLanes`], so that a
+/// lane whose epoch ends early (its robot froze) takes the next (genome,
+/// epoch) of the batch instead of idling to the end of the group.
+#[derive(Debug, Clone)]
+struct EsnPool<'a> {
+    state: EsnState<'a>,
+    /// Readout weights, output-major: `w[o · padded + j]`, one per lane.
+    w: Vec<Aligned>,
+    /// Direct links `wd[o · 8 + k]` and biases, one per lane (if any).
+    wd: Vec<Aligned>,
+    b: [Aligned; N_WHEELS],
+}
+
+impl<'a> EsnPool<'a> {
+    fn new(t: &'a EsnTables) -> Self {
+        let padded = EsnState::padded(t.n);
+        Self {
+            state: EsnState::new(t),
+            w: vec![Aligned::ZERO; N_WHEELS * padded],
+            wd: vec![
+                Aligned::ZERO;
+                if t.direct_links {
+                    N_WHEELS * N_SENSORS
+                } else {
+                    0
+                }
+            ],
+            b: [Aligned::ZERO; N_WHEELS],
+        }
+    }
+
+    /// Lane `l` starts an epoch of `readout`'s genome: its readout weights,
+    /// and its reservoir state back to `x(0) = 0`.
+    fn load(&mut self, l: usize, readout: &EsnReadout) {
+        for (w, v) in self.w.iter_mut().zip(&readout.w_out) {
+            w.0[l] = *v;
+        }
+        if let Some((wd, b)) = &readout.direct {
+            for (w, v) in self.wd.iter_mut().zip(wd) {
+                w.0[l] = *v;
+            }
+            for (w, v) in self.b.iter_mut().zip(b) {
+                w.0[l] = *v;
+            }
+        }
+        for x in &mut self.state.x {
+            x.0[l] = 0.0;
+        }
+    }
+
+    #[inline(always)]
+    fn step_body(&mut self, sensors: &[Lanes; N_SENSORS], wheels: &mut [Lanes; N_WHEELS]) {
+        self.state.update(sensors);
+        let padded = self.state.x.len();
+        let direct = !self.wd.is_empty();
+        for (o, (wheel, w_out)) in wheels
+            .iter_mut()
+            .zip(self.w.chunks_exact(padded))
+            .enumerate()
+        {
+            let mut acc = self.state.readout(w_out);
+            if direct {
+                for (w, s) in self.wd[o * N_SENSORS..(o + 1) * N_SENSORS]
+                    .iter()
+                    .zip(sensors)
+                {
+                    for l in 0..LANES {
+                        acc[l] += w.0[l] * s[l];
+                    }
+                }
+                for (a, b) in acc.iter_mut().zip(&self.b[o].0) {
+                    *a += b;
+                }
+            }
+            *wheel = tanh_lanes(&acc);
+        }
+    }
+}
+
+/// A lane of the pool: which (genome, epoch) it plays, the next step, and
+/// the epoch's bookkeeping.
+#[derive(Debug, Clone, Copy)]
+struct PoolSlot {
+    task: usize,
+    t: u32,
+    s: LaneState,
+}
+
+/// Every genome of `readouts` through all `prepared` epochs, the lanes
+/// shared by the whole batch: the outcomes (in genome, then epoch order)
+/// are bitwise those of [`evaluate_lockstep`] on each genome. Always
+/// inlined, so that [`run_pooled`]'s wrappers compile it for their
+/// instruction set.
+#[inline(always)]
+fn pooled_body(
+    spec: &ExperimentSpec,
+    prepared: &[PreparedEpoch],
+    pool: &mut EsnPool,
+    readouts: &[EsnReadout],
+) -> Vec<EpochOutcome> {
+    let robot = &spec.robot;
+    let (radius, range) = (robot.radius, spec.sensors.range);
+    let steps = spec.epoch.steps;
+    let k = prepared.len();
+    let tasks = readouts.len() * k;
+    let mut outcomes: Vec<Option<EpochOutcome>> = vec![None; tasks];
+    let mut next = 0usize;
+    let mut begin = |pool: &mut EsnPool, l: usize| -> Option<PoolSlot> {
+        let task = next;
+        if task >= tasks {
+            return None;
+        }
+        next += 1;
+        pool.load(l, &readouts[task / k]);
+        Some(PoolSlot {
+            task,
+            t: 1,
+            s: LaneState::start(&prepared[task % k]),
+        })
+    };
+    let mut slots: [Option<PoolSlot>; LANES] = [None; LANES];
+    for (l, slot) in slots.iter_mut().enumerate() {
+        *slot = begin(pool, l);
+    }
+    let mut sensors = [[0.0f32; LANES]; N_SENSORS];
+    let mut wheels = [[0.0f32; LANES]; N_WHEELS];
+    let mut one = [0.0f32; N_SENSORS];
+    while slots.iter().any(Option::is_some) {
+        for (l, slot) in slots.iter().enumerate() {
+            if let Some(p) = slot {
+                p.s.sense(&prepared[p.task % k], p.t, radius, range, &mut one);
+                for (kk, v) in one.iter().enumerate() {
+                    sensors[kk][l] = *v;
+                }
+            }
+        }
+        pool.step_body(&sensors, &mut wheels);
+        for l in 0..LANES {
+            let Some(p) = slots[l].as_mut() else {
+                continue;
+            };
+            let e = &prepared[p.task % k];
+            let moved = p.s.advance(e, robot, p.t, [wheels[0][l], wheels[1][l]]);
+            p.s.record(e, p.t);
+            if moved && p.t < steps {
+                p.t += 1;
+                continue;
+            }
+            // Frozen (the pose stays) or at `T`: the rest of the epoch's
+            // bookkeeping, as the group's loop would do it, and the lane
+            // takes the next task.
+            for t in p.t + 1..=steps {
+                p.s.record(e, t);
+            }
+            outcomes[p.task] = Some(p.s.outcome(e, steps));
+            slots[l] = begin(pool, l);
+        }
+    }
+    outcomes
+        .into_iter()
+        .map(|o| o.expect("every task ran to its end"))
+        .collect()
+}
+
+/// [`pooled_body`] compiled for the controller's instruction set.
+fn run_pooled(
+    spec: &ExperimentSpec,
+    prepared: &[PreparedEpoch],
+    pool: &mut EsnPool,
+    readouts: &[EsnReadout],
+    isa: Isa,
+) -> Vec<EpochOutcome> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        type Out = Vec<EpochOutcome>;
+        #[target_feature(enable = "avx512f")]
+        unsafe fn avx512(
+            s: &ExperimentSpec,
+            e: &[PreparedEpoch],
+            p: &mut EsnPool,
+            r: &[EsnReadout],
+        ) -> Out {
+            pooled_body(s, e, p, r)
+        }
+        #[target_feature(enable = "avx2")]
+        unsafe fn avx2(
+            s: &ExperimentSpec,
+            e: &[PreparedEpoch],
+            p: &mut EsnPool,
+            r: &[EsnReadout],
+        ) -> Out {
+            pooled_body(s, e, p, r)
+        }
+        match isa {
+            // SAFETY: `Isa::detect` returned these only when the CPU has
+            // the feature.
+            Isa::Avx512 => unsafe { avx512(spec, prepared, pool, readouts) },
+            Isa::Avx2 => unsafe { avx2(spec, prepared, pool, readouts) },
+            Isa::Baseline => pooled_body(spec, prepared, pool, readouts),
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = isa;
+        pooled_body(spec, prepared, pool, readouts)
+    }
+}
+
+/// A batch of ESN genomes through all `prepared` epochs with the lanes
+/// shared by the batch (see [`EsnPool`]): bitwise the results of
+/// [`evaluate_lockstep`] on each genome, without the lanes that idle once
+/// their robot froze. `None` if the experiment's controller is not an ESN
+/// (the caller then runs [`evaluate_lockstep`] per genome); a bad genome is
+/// refused as [`build_lanes`] refuses it, with its index.
+pub fn evaluate_esn_batch(
+    spec: &ExperimentSpec,
+    ctx: &ControllerContext,
+    lane_ctx: &LaneContext,
+    prepared: &[PreparedEpoch],
+    genomes: &[Genome],
+    isa: Isa,
+) -> Option<Result<Vec<GenomeEval>, (usize, ControllerError)>> {
+    let (ControllerSpec::Esn(_), LaneContext::Esn(t)) = (&spec.controller, lane_ctx) else {
+        return None;
+    };
+    if spec.epoch.steps == 0 || prepared.is_empty() {
+        return None;
+    }
+    let readouts = genomes
+        .iter()
+        .enumerate()
+        .map(|(i, g)| match g {
+            Genome::Dense(v) => EsnReadout::new(t, v).map_err(|e| (i, e)),
+            other => Err((
+                i,
+                match build_lanes(&spec.controller, ctx, lane_ctx, other, isa) {
+                    Err(e) => e,
+                    Ok(_) => ControllerError::ContextMismatch(
+                        "the ESN's genome must be a dense vector".into(),
+                    ),
+                },
+            )),
+        })
+        .collect::<Result<Vec<_>, _>>();
+    let readouts = match readouts {
+        Ok(r) => r,
+        Err(e) => return Some(Err(e)),
+    };
+    let mut pool = EsnPool::new(t);
+    let outcomes = run_pooled(spec, prepared, &mut pool, &readouts, isa);
+    Some(Ok(outcomes
+        .chunks_exact(prepared.len())
+        .map(|o| GenomeEval {
+            outcomes: o.to_vec(),
+            fitness: mean_fitness(spec.fitness.kind, o),
+        })
+        .collect()))
 }
 
 /// The MLP over [`LANES`] epochs: same arithmetic per lane as
@@ -738,6 +1076,99 @@ struct LaneState {
     collided_at: Option<u32>,
 }
 
+impl LaneState {
+    /// At the start of epoch `e`.
+    fn start(e: &PreparedEpoch) -> Self {
+        let pose = start_pose(&e.maze, e.noise.start);
+        LaneState {
+            pose,
+            sc: sin_cos(pose.theta),
+            min_t: f64::INFINITY,
+            min_z: f64::INFINITY,
+            sum_t: 0.0,
+            reached_at: None,
+            entered_other: false,
+            collided_at: None,
+        }
+    }
+
+    /// The sensor readings of step `t` (1-based).
+    #[inline(always)]
+    fn sense(
+        &self,
+        e: &PreparedEpoch,
+        t: u32,
+        radius: f64,
+        range: f64,
+        out: &mut [f32; N_SENSORS],
+    ) {
+        let i = (t - 1) as usize;
+        read_fast(
+            &e.maze,
+            &self.pose,
+            self.sc,
+            radius,
+            range,
+            &e.noise.sensor[i],
+            out,
+        );
+    }
+
+    /// Move by the wheel commands of step `t`; `false` (and the pose kept)
+    /// on a collision or on leaving the maze, which freezes the robot.
+    #[inline(always)]
+    fn advance(&mut self, e: &PreparedEpoch, robot: &RobotSpec, t: u32, wheels: [f32; 2]) -> bool {
+        let i = (t - 1) as usize;
+        let cmd = [command(wheels[0]), command(wheels[1])];
+        match step_sc(&e.maze, robot, self.pose, self.sc, cmd, e.noise.motor[i]) {
+            (StepOutcome::Moved(p), sc) => {
+                self.pose = p;
+                self.sc = sc.unwrap_or_else(|| sin_cos(p.theta));
+                true
+            }
+            (StepOutcome::Collided | StepOutcome::LeftMaze, _) => {
+                self.collided_at = Some(t);
+                false
+            }
+        }
+    }
+
+    /// The bookkeeping of step `t` at the current pose.
+    #[inline(always)]
+    fn record(&mut self, e: &PreparedEpoch, t: u32) {
+        let maze = &e.maze;
+        let p = self.pose.pos();
+        let d2t = maze.d2_u(p, maze.target);
+        let d2z = maze.d2_u(p, maze.entry);
+        self.min_t = self.min_t.min(d2t);
+        self.min_z = self.min_z.min(d2z);
+        self.sum_t += d2t;
+        if self.reached_at.is_none() {
+            if maze.in_target_region(p) {
+                self.reached_at = Some(t);
+            } else if maze
+                .entered_branch(p)
+                .is_some_and(|b| b != maze.target_index)
+            {
+                self.entered_other = true;
+            }
+        }
+    }
+
+    /// The outcome after all `steps`.
+    fn outcome(&self, e: &PreparedEpoch, steps: u32) -> EpochOutcome {
+        EpochOutcome {
+            min_d2_target: self.min_t,
+            min_d2_entry: self.min_z,
+            mean_d2_target: self.sum_t / f64::from(steps),
+            reached_at: self.reached_at,
+            stayed: e.maze.in_target_region(self.pose.pos()),
+            direct: self.reached_at.is_some() && !self.entered_other,
+            collided_at: self.collided_at,
+        }
+    }
+}
+
 /// Play `controller` (reset first) through `epochs` (at most [`LANES`]),
 /// side by side. Same outcomes as [`crate::epoch::run_epoch`] on each epoch.
 /// Returns the number of robot-steps actually simulated (steps before a
@@ -796,22 +1227,7 @@ fn run_lanes_body(
     let steps = spec.epoch.steps;
     let k = epochs.len();
     controller.reset();
-    let mut st: Vec<LaneState> = epochs
-        .iter()
-        .map(|e| {
-            let pose = start_pose(&e.maze, e.noise.start);
-            LaneState {
-                pose,
-                sc: sin_cos(pose.theta),
-                min_t: f64::INFINITY,
-                min_z: f64::INFINITY,
-                sum_t: 0.0,
-                reached_at: None,
-                entered_other: false,
-                collided_at: None,
-            }
-        })
-        .collect();
+    let mut st: Vec<LaneState> = epochs.iter().map(LaneState::start).collect();
     let mut live = [false; LANES];
     live[..k].iter_mut().for_each(|v| *v = true);
     let mut n_live = k;
@@ -821,19 +1237,10 @@ fn run_lanes_body(
     let mut one = [0.0f32; N_SENSORS];
 
     for t in 1..=steps {
-        let i = (t - 1) as usize;
         if n_live > 0 {
             for (l, (s, e)) in st.iter().zip(epochs).enumerate() {
                 if live[l] {
-                    read_fast(
-                        &e.maze,
-                        &s.pose,
-                        s.sc,
-                        radius,
-                        range,
-                        &e.noise.sensor[i],
-                        &mut one,
-                    );
+                    s.sense(e, t, radius, range, &mut one);
                     for (kk, v) in one.iter().enumerate() {
                         sensors[kk][l] = *v;
                     }
@@ -845,52 +1252,20 @@ fn run_lanes_body(
                     continue;
                 }
                 simulated += 1;
-                let cmd = [command(wheels[0][l]), command(wheels[1][l])];
-                match step_sc(&e.maze, robot, s.pose, s.sc, cmd, e.noise.motor[i]) {
-                    (StepOutcome::Moved(p), sc) => {
-                        s.pose = p;
-                        s.sc = sc.unwrap_or_else(|| sin_cos(p.theta));
-                    }
-                    (StepOutcome::Collided | StepOutcome::LeftMaze, _) => {
-                        s.collided_at = Some(t);
-                        live[l] = false;
-                        n_live -= 1;
-                    }
+                if !s.advance(e, robot, t, [wheels[0][l], wheels[1][l]]) {
+                    live[l] = false;
+                    n_live -= 1;
                 }
             }
         }
         for (s, e) in st.iter_mut().zip(epochs) {
-            let maze = &e.maze;
-            let p = s.pose.pos();
-            let d2t = maze.d2_u(p, maze.target);
-            let d2z = maze.d2_u(p, maze.entry);
-            s.min_t = s.min_t.min(d2t);
-            s.min_z = s.min_z.min(d2z);
-            s.sum_t += d2t;
-            if s.reached_at.is_none() {
-                if maze.in_target_region(p) {
-                    s.reached_at = Some(t);
-                } else if maze
-                    .entered_branch(p)
-                    .is_some_and(|b| b != maze.target_index)
-                {
-                    s.entered_other = true;
-                }
-            }
+            s.record(e, t);
         }
     }
     let outcomes = st
         .iter()
         .zip(epochs)
-        .map(|(s, e)| EpochOutcome {
-            min_d2_target: s.min_t,
-            min_d2_entry: s.min_z,
-            mean_d2_target: s.sum_t / f64::from(steps),
-            reached_at: s.reached_at,
-            stayed: e.maze.in_target_region(s.pose.pos()),
-            direct: s.reached_at.is_some() && !s.entered_other,
-            collided_at: s.collided_at,
-        })
+        .map(|(s, e)| s.outcome(e, steps))
         .collect();
     (outcomes, simulated)
 }
@@ -1053,6 +1428,124 @@ mod tests {
         let t = tables(&varied);
         assert!(t.magnitude.is_none() && t.signed.is_empty());
         assert_bitwise_in(&varied, 8, 0.5);
+    }
+
+    /// The pooled batch gives every genome bitwise the reference's result
+    /// (lanes refilled mid-group with other genomes' epochs), for each
+    /// instruction set; `k` epochs per genome.
+    fn assert_pooled_bitwise(esn: EsnSpec, n_genomes: usize, k: u32) {
+        let mut spec = ExperimentSpec {
+            controller: ControllerSpec::Esn(esn),
+            ..ExperimentSpec::default()
+        };
+        spec.epoch.epochs = k;
+        let exp = Experiment::new(spec, 11).unwrap();
+        let spec = exp.spec();
+        let descs = epochs(spec, 11, "pooled-test", 0, k as usize);
+        let prepared = PreparedEpoch::all(spec, &descs).unwrap();
+        let gs = genomes(&spec.controller, n_genomes, 0.5);
+        let want: Vec<GenomeEval> = gs
+            .iter()
+            .map(|g| {
+                let mut c = build(&spec.controller, exp.context(), g).unwrap();
+                evaluate_controller(spec, &prepared, c.as_mut())
+            })
+            .collect();
+        let frozen = want
+            .iter()
+            .flat_map(|w| &w.outcomes)
+            .filter(|o| o.collided_at.is_some())
+            .count();
+        assert!(
+            frozen > 0 && frozen < want.len() * k as usize,
+            "the batch must mix frozen and full epochs ({frozen})"
+        );
+        for isa in Isa::available() {
+            let got =
+                evaluate_esn_batch(spec, exp.context(), exp.lane_context(), &prepared, &gs, isa)
+                    .expect("an ESN experiment")
+                    .unwrap();
+            assert_eq!(got.len(), want.len());
+            for (gi, (a, b)) in got.iter().zip(&want).enumerate() {
+                assert_eq!(
+                    a.fitness.to_bits(),
+                    b.fitness.to_bits(),
+                    "genome {gi}, {isa:?}"
+                );
+                for (e, (x, y)) in a.outcomes.iter().zip(&b.outcomes).enumerate() {
+                    assert_eq!(
+                        format!("{x:?}"),
+                        format!("{y:?}"),
+                        "genome {gi}, epoch {e}, {isa:?}"
+                    );
+                    assert_eq!(x.mean_d2_target.to_bits(), y.mean_d2_target.to_bits());
+                    assert_eq!(x.min_d2_target.to_bits(), y.min_d2_target.to_bits());
+                    assert_eq!(x.min_d2_entry.to_bits(), y.min_d2_entry.to_bits());
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn pooled_esn_batch_is_bitwise_the_reference_for_every_genome() {
+        assert_pooled_bitwise(EsnSpec::default(), 12, 16);
+    }
+
+    #[test]
+    fn pooled_esn_batch_with_direct_links_and_odd_epoch_counts_is_bitwise_the_reference() {
+        let esn = EsnSpec {
+            n: 50,
+            direct_links: true,
+            ..EsnSpec::default()
+        };
+        assert_pooled_bitwise(esn.clone(), 5, 21);
+        assert_pooled_bitwise(esn, 3, 7);
+    }
+
+    #[test]
+    fn pooled_esn_batch_refuses_a_bad_genome_with_its_index() {
+        let exp = Experiment::new(ExperimentSpec::default(), 3).unwrap();
+        let spec = exp.spec();
+        let descs = epochs(spec, 3, "pooled-test", 0, 16);
+        let prepared = PreparedEpoch::all(spec, &descs).unwrap();
+        let mut bad = vec![0.0; 200];
+        bad[7] = f64::NAN;
+        let gs = [
+            Genome::Dense(vec![0.0; 200]),
+            Genome::Dense(bad.clone()),
+            Genome::Dense(vec![0.0; 3]),
+        ];
+        let err = evaluate_esn_batch(
+            spec,
+            exp.context(),
+            exp.lane_context(),
+            &prepared,
+            &gs,
+            Isa::detect(),
+        )
+        .expect("an ESN experiment")
+        .unwrap_err();
+        let want = build(&spec.controller, exp.context(), &Genome::Dense(bad))
+            .err()
+            .unwrap();
+        assert_eq!(format!("{err:?}"), format!("{:?}", (1, want)));
+        let neat = Experiment::new(
+            ExperimentSpec {
+                controller: ControllerSpec::Neat(NeatSpec::default()),
+                ..ExperimentSpec::default()
+            },
+            3,
+        )
+        .unwrap();
+        assert!(evaluate_esn_batch(
+            neat.spec(),
+            neat.context(),
+            neat.lane_context(),
+            &prepared,
+            &gs,
+            Isa::detect()
+        )
+        .is_none());
     }
 
     #[test]

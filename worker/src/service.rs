@@ -80,18 +80,18 @@ fn evaluate_parallel(
     prepared: &[common::PreparedEpoch],
     genomes: &[common::Genome],
 ) -> Result<Vec<GenomeEval>, common::EvalError> {
+    let chunk = common::eval::parallel_chunk(genomes.len(), rayon::current_num_threads());
     let per_genome: Vec<Result<Vec<GenomeEval>, common::EvalError>> = genomes
-        .par_iter()
+        .par_chunks(chunk)
         .with_max_len(1)
         .enumerate()
-        .map(|(i, g)| {
-            common::eval::evaluate_prepared(exp, prepared, std::slice::from_ref(g)).map_err(|e| {
-                match e {
-                    common::EvalError::Genome { source, .. } => {
-                        common::EvalError::Genome { index: i, source }
-                    }
-                    other => other,
-                }
+        .map(|(c, gs)| {
+            common::eval::evaluate_prepared(exp, prepared, gs).map_err(|e| match e {
+                common::EvalError::Genome { index, source } => common::EvalError::Genome {
+                    index: c * chunk + index,
+                    source,
+                },
+                other => other,
             })
         })
         .collect();

@@ -48,8 +48,9 @@ impl LocalPool {
     }
 }
 
-/// Evaluate `job` on the current rayon pool, one task per genome, results
-/// in genome order (the epochs are prepared once for the whole job).
+/// Evaluate `job` on the current rayon pool, a few genomes per task
+/// ([`common::eval::parallel_chunk`]), results in genome order (the epochs
+/// are prepared once for the whole job).
 pub(crate) fn evaluate_in_pool(job: &EvalJob) -> Result<Vec<GenomeEval>, EvalError> {
     let exp = &*job.experiment;
     if job.epochs.is_empty() {
@@ -57,19 +58,19 @@ pub(crate) fn evaluate_in_pool(job: &EvalJob) -> Result<Vec<GenomeEval>, EvalErr
     }
     let prepared =
         common::PreparedEpoch::all(exp.spec(), &job.epochs).map_err(common::EvalError::from)?;
+    let chunk = common::eval::parallel_chunk(job.genomes.len(), rayon::current_num_threads());
     let per_genome: Vec<Result<Vec<GenomeEval>, common::EvalError>> = job
         .genomes
-        .par_iter()
+        .par_chunks(chunk)
         .with_max_len(1)
         .enumerate()
-        .map(|(i, g)| {
-            common::eval::evaluate_prepared(exp, &prepared, std::slice::from_ref(g)).map_err(|e| {
-                match e {
-                    common::EvalError::Genome { source, .. } => {
-                        common::EvalError::Genome { index: i, source }
-                    }
-                    other => other,
-                }
+        .map(|(c, gs)| {
+            common::eval::evaluate_prepared(exp, &prepared, gs).map_err(|e| match e {
+                common::EvalError::Genome { index, source } => common::EvalError::Genome {
+                    index: c * chunk + index,
+                    source,
+                },
+                other => other,
             })
         })
         .collect();
