@@ -652,6 +652,9 @@ impl<'a> EsnPool<'a> {
 #[derive(Debug, Clone, Copy)]
 struct PoolSlot {
     task: usize,
+    /// `task % K`, the epoch (kept: a division per lane and step is not
+    /// free).
+    epoch: usize,
     t: u32,
     s: LaneState,
 }
@@ -684,6 +687,7 @@ fn pooled_body(
         pool.load(l, &readouts[task / k]);
         Some(PoolSlot {
             task,
+            epoch: task % k,
             t: 1,
             s: LaneState::start(&prepared[task % k]),
         })
@@ -698,7 +702,7 @@ fn pooled_body(
     while slots.iter().any(Option::is_some) {
         for (l, slot) in slots.iter().enumerate() {
             if let Some(p) = slot {
-                p.s.sense(&prepared[p.task % k], p.t, radius, range, &mut one);
+                p.s.sense(&prepared[p.epoch], p.t, radius, range, &mut one);
                 for (kk, v) in one.iter().enumerate() {
                     sensors[kk][l] = *v;
                 }
@@ -709,7 +713,7 @@ fn pooled_body(
             let Some(p) = slots[l].as_mut() else {
                 continue;
             };
-            let e = &prepared[p.task % k];
+            let e = &prepared[p.epoch];
             let moved = p.s.advance(e, robot, p.t, [wheels[0][l], wheels[1][l]]);
             p.s.record(e, p.t);
             if moved && p.t < steps {
