@@ -153,6 +153,43 @@ macro_rules! dispatch {
     }};
 }
 
+/// Call `body(args..)` compiled for `isa`: named `#[target_feature]`
+/// functions around `body`, which must be `#[inline(always)]` so that it is
+/// compiled into each of them. For bodies too large for [`dispatch!`]'s
+/// closure: a closure that outgrows the inliner is not inlined into its
+/// target-feature wrapper and runs compiled for the baseline (the lockstep
+/// loop once did, at a quarter of a table1 run's speed; the pooled loop and
+/// CMA-ES's matrix product had the same trap). The arguments are named
+/// variables with their types: `isa_call!(isa, body(x: &T, y: U) -> Out)`.
+#[macro_export]
+macro_rules! isa_call {
+    ($isa:expr, $body:ident($($arg:ident: $ty:ty),* $(,)?) -> $out:ty) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx512f")]
+            unsafe fn avx512($($arg: $ty),*) -> $out {
+                $body($($arg),*)
+            }
+            #[target_feature(enable = "avx2")]
+            unsafe fn avx2($($arg: $ty),*) -> $out {
+                $body($($arg),*)
+            }
+            match $isa {
+                // SAFETY: `Isa::detect` returns these only when the CPU has
+                // the feature.
+                $crate::lockstep::Isa::Avx512 => unsafe { avx512($($arg),*) },
+                $crate::lockstep::Isa::Avx2 => unsafe { avx2($($arg),*) },
+                $crate::lockstep::Isa::Baseline => $body($($arg),*),
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = $isa;
+            $body($($arg),*)
+        }
+    }};
+}
+
 /// `acc[l] += w * x[l]` for every lane (separately rounded, no FMA).
 #[inline(always)]
 fn axpy(acc: &mut Lanes, w: f32, x: &Lanes) {
@@ -744,40 +781,12 @@ fn run_pooled(
     readouts: &[EsnReadout],
     isa: Isa,
 ) -> Vec<EpochOutcome> {
-    #[cfg(target_arch = "x86_64")]
-    {
-        type Out = Vec<EpochOutcome>;
-        #[target_feature(enable = "avx512f")]
-        unsafe fn avx512(
-            s: &ExperimentSpec,
-            e: &[PreparedEpoch],
-            p: &mut EsnPool,
-            r: &[EsnReadout],
-        ) -> Out {
-            pooled_body(s, e, p, r)
-        }
-        #[target_feature(enable = "avx2")]
-        unsafe fn avx2(
-            s: &ExperimentSpec,
-            e: &[PreparedEpoch],
-            p: &mut EsnPool,
-            r: &[EsnReadout],
-        ) -> Out {
-            pooled_body(s, e, p, r)
-        }
-        match isa {
-            // SAFETY: `Isa::detect` returned these only when the CPU has
-            // the feature.
-            Isa::Avx512 => unsafe { avx512(spec, prepared, pool, readouts) },
-            Isa::Avx2 => unsafe { avx2(spec, prepared, pool, readouts) },
-            Isa::Baseline => pooled_body(spec, prepared, pool, readouts),
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        let _ = isa;
-        pooled_body(spec, prepared, pool, readouts)
-    }
+    isa_call!(isa, pooled_body(
+        spec: &ExperimentSpec,
+        prepared: &[PreparedEpoch],
+        pool: &mut EsnPool,
+        readouts: &[EsnReadout],
+    ) -> Vec<EpochOutcome>)
 }
 
 /// A batch of ESN genomes through all `prepared` epochs with the lanes
@@ -1185,38 +1194,12 @@ pub fn run_lanes(
     epochs: &[PreparedEpoch],
     controller: &mut dyn LaneController,
 ) -> (Vec<EpochOutcome>, u64) {
-    // Named target-feature functions rather than `dispatch!`'s closure: a
-    // closure this large is not always inlined into its target-feature
-    // wrapper, and then runs compiled for the baseline (it did, at a cost of
-    // a quarter of a table1 run's speed); `#[inline(always)]` on
-    // `run_lanes_body` is always honoured.
-    #[cfg(target_arch = "x86_64")]
-    {
-        type Out = (Vec<EpochOutcome>, u64);
-        #[target_feature(enable = "avx512f")]
-        unsafe fn avx512(
-            s: &ExperimentSpec,
-            e: &[PreparedEpoch],
-            c: &mut dyn LaneController,
-        ) -> Out {
-            run_lanes_body(s, e, c)
-        }
-        #[target_feature(enable = "avx2")]
-        unsafe fn avx2(s: &ExperimentSpec, e: &[PreparedEpoch], c: &mut dyn LaneController) -> Out {
-            run_lanes_body(s, e, c)
-        }
-        match controller.isa() {
-            // SAFETY: `Isa::detect` returned these only when the CPU has
-            // the feature.
-            Isa::Avx512 => unsafe { avx512(spec, epochs, controller) },
-            Isa::Avx2 => unsafe { avx2(spec, epochs, controller) },
-            Isa::Baseline => run_lanes_body(spec, epochs, controller),
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        run_lanes_body(spec, epochs, controller)
-    }
+    let isa = controller.isa();
+    isa_call!(isa, run_lanes_body(
+        spec: &ExperimentSpec,
+        epochs: &[PreparedEpoch],
+        controller: &mut dyn LaneController,
+    ) -> (Vec<EpochOutcome>, u64))
 }
 
 #[inline(always)]

@@ -342,11 +342,10 @@ fn execute(out: &Path, session: &Session, cluster: &ClusterArgs) -> Result<()> {
             });
         }
     }
-    let threads = match cluster.threads {
-        _ if !cluster.workers.is_empty() => 1, // the farm's workers parallelise
-        Some(0) => bail!("--threads must be at least 1"),
-        Some(n) => n,
-        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    let threads = if cluster.workers.is_empty() {
+        crate::eval::LocalPool::resolve_threads(cluster.threads)?
+    } else {
+        1 // the farm's workers parallelise
     };
     let slots = threads.min(pending.len());
     if slots > 1 {
@@ -409,7 +408,7 @@ fn run_side_by_side(
     let failed = AtomicBool::new(false);
     let bars = indicatif::MultiProgress::new();
     let slot = || -> Result<()> {
-        let mut pool = crate::eval::LocalPool::new(Some(per_slot.max(1)))?;
+        let mut pool = crate::eval::LocalPool::new(Some(per_slot))?;
         while !failed.load(Ordering::SeqCst) {
             let Some(p) = pending.get(next.fetch_add(1, Ordering::SeqCst)) else {
                 break;

@@ -20,11 +20,7 @@ pub struct LocalPool {
 impl LocalPool {
     /// A pool of `threads` threads (`None`: the available cores).
     pub fn new(threads: Option<usize>) -> Result<Self, EvalError> {
-        let threads = match threads {
-            Some(0) => return Err(EvalError::Config("--threads must be at least 1".into())),
-            Some(n) => n,
-            None => std::thread::available_parallelism().map_or(1, |n| n.get()),
-        };
+        let threads = Self::resolve_threads(threads)?;
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .thread_name(|i| format!("local-eval-{i}"))
@@ -40,6 +36,16 @@ impl LocalPool {
             },
             busy: Duration::ZERO,
         })
+    }
+
+    /// The threads `--threads` asks for: `None` is the available cores,
+    /// `0` is refused.
+    pub fn resolve_threads(threads: Option<usize>) -> Result<usize, EvalError> {
+        match threads {
+            Some(0) => Err(EvalError::Config("--threads must be at least 1".into())),
+            Some(n) => Ok(n),
+            None => Ok(std::thread::available_parallelism().map_or(1, |n| n.get())),
+        }
     }
 
     /// Threads of the pool.

@@ -75,45 +75,15 @@ pub fn gemm(
             }
         }
     }
-    // Named target-feature functions around the `#[inline(always)]` body (a
-    // closure passed to a generic wrapper was not inlined, and ran compiled
-    // for the baseline).
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f")]
-        unsafe fn avx512(
-            d: (usize, usize, usize),
-            beta: f64,
-            c: &mut [f64],
-            ldc: usize,
-            a: Cm,
-            b: Cm,
-        ) {
-            body(d, beta, c, ldc, a, b)
-        }
-        #[target_feature(enable = "avx2")]
-        unsafe fn avx2(
-            d: (usize, usize, usize),
-            beta: f64,
-            c: &mut [f64],
-            ldc: usize,
-            a: Cm,
-            b: Cm,
-        ) {
-            body(d, beta, c, ldc, a, b)
-        }
-        match isa {
-            // SAFETY: `Isa::detect` returns these only when the CPU has them.
-            Isa::Avx512 => unsafe { avx512((m, n, k), beta, c, ldc, a, b) },
-            Isa::Avx2 => unsafe { avx2((m, n, k), beta, c, ldc, a, b) },
-            Isa::Baseline => body((m, n, k), beta, c, ldc, a, b),
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        let _ = isa;
-        body((m, n, k), beta, c, ldc, a, b)
-    }
+    let d = (m, n, k);
+    common::isa_call!(isa, body(
+        d: (usize, usize, usize),
+        beta: f64,
+        c: &mut [f64],
+        ldc: usize,
+        a: Cm,
+        b: Cm,
+    ) -> ())
 }
 
 /// `C ← β C + A B` on whole matrices.
