@@ -237,6 +237,15 @@ impl Maze {
         g.axis_walls(g.cell(x0, x1).unwrap_or(g.cells.len()))
     }
 
+    /// The boxes of the walls that may meet the x-range `[x0, x1]` (a
+    /// superset, as [`Self::candidates`]) in chunks; `None` when no grid
+    /// was built.
+    #[inline]
+    pub fn box_chunks(&self, x0: f64, x1: f64) -> Option<&[BoxChunk]> {
+        let g = &self.grid;
+        g.box_chunks(g.cell(x0, x1).unwrap_or(g.cells.len()))
+    }
+
     /// Bounding box of all walls, m.
     pub fn bounds(&self) -> Rect {
         Rect {
@@ -313,6 +322,56 @@ pub struct WallGrid {
     axis: Vec<AxisRange>,
     axis_h: Vec<(f64, Rect)>,
     axis_v: Vec<(f64, Rect)>,
+    /// Each cell's wall boxes as [`BoxChunk`]s, then every wall's, as
+    /// ranges of `chunks` (same layout as `axis`).
+    chunk_ranges: Vec<(u32, u32)>,
+    chunks: Vec<BoxChunk>,
+}
+
+/// Up to [`BoxChunk::N`] walls' boxes, one array per bound, for a broad
+/// phase that tests them all at once; unused entries hold an empty box
+/// (`x0 = +inf`, `x1 = -inf`, ...), which no comparison lets through.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C, align(64))]
+pub struct BoxChunk {
+    pub x0: [f64; BoxChunk::N],
+    pub x1: [f64; BoxChunk::N],
+    pub y0: [f64; BoxChunk::N],
+    pub y1: [f64; BoxChunk::N],
+    /// The walls' indices into [`Maze::walls`].
+    pub wall: [u16; BoxChunk::N],
+}
+
+impl BoxChunk {
+    /// Walls per chunk.
+    pub const N: usize = 8;
+
+    const EMPTY: BoxChunk = BoxChunk {
+        x0: [f64::INFINITY; Self::N],
+        x1: [f64::NEG_INFINITY; Self::N],
+        y0: [f64::INFINITY; Self::N],
+        y1: [f64::NEG_INFINITY; Self::N],
+        wall: [0; Self::N],
+    };
+}
+
+/// Append the boxes of walls `idx` to `out` as chunks; their range in `out`.
+fn chunk_boxes(
+    boxes: &[Rect],
+    idx: impl Iterator<Item = usize>,
+    out: &mut Vec<BoxChunk>,
+) -> (u32, u32) {
+    let start = out.len() as u32;
+    for (k, i) in idx.enumerate() {
+        let j = k % BoxChunk::N;
+        if j == 0 {
+            out.push(BoxChunk::EMPTY);
+        }
+        let (c, b) = (out.last_mut().expect("pushed"), &boxes[i]);
+        (c.x0[j], c.x1[j], c.y0[j], c.y1[j]) = (b.x0, b.x1, b.y0, b.y1);
+        c.wall[j] = i as u16;
+    }
+    (start, out.len() as u32)
 }
 
 impl WallGrid {
@@ -349,6 +408,15 @@ impl WallGrid {
             &mut axis_h,
             &mut axis_v,
         ));
+        let mut chunks = Vec::new();
+        let mut chunk_ranges: Vec<(u32, u32)> = cells
+            .iter()
+            .map(|&(s, e)| {
+                let list = idx[s as usize..e as usize].iter().map(|&i| usize::from(i));
+                chunk_boxes(boxes, list, &mut chunks)
+            })
+            .collect();
+        chunk_ranges.push(chunk_boxes(boxes, 0..boxes.len(), &mut chunks));
         Self {
             x0,
             cell,
@@ -359,7 +427,16 @@ impl WallGrid {
             axis,
             axis_h,
             axis_v,
+            chunk_ranges,
+            chunks,
         }
+    }
+
+    /// Cell `c`'s wall boxes in chunks (`c == cells.len()`: every wall's).
+    #[inline]
+    fn box_chunks(&self, c: usize) -> Option<&[BoxChunk]> {
+        let &(s, e) = self.chunk_ranges.get(c)?;
+        Some(&self.chunks[s as usize..e as usize])
     }
 
     /// Cell `c`'s walls by orientation (`c == cells.len()`: every wall).
@@ -453,6 +530,48 @@ mod tests {
         }
         // The grid does prune: in the middle of the avenue only a few walls.
         assert!(m.candidates(0.5, 0.6).count() <= 4);
+    }
+
+    #[test]
+    fn box_chunks_hold_exactly_the_candidates_boxes() {
+        // For a range the grid covers, a range it does not and a maze
+        // without a grid: the chunks' walls are the candidates, each with
+        // its own box, and every unused entry is an empty box.
+        let spec = MazeSpec::default();
+        let mut m = Maze::new(&spec, 10.0, 1.0);
+        assert!(m.box_chunks(0.5, 0.6).is_none(), "no grid yet");
+        m.build_grid(0.08);
+        for (a, b) in [(0.5, 0.6), (1.42, 1.5), (-0.05, 0.05), (0.0, 2.0)] {
+            let mut want: Vec<usize> = m.candidates(a, b).collect();
+            let mut got = Vec::new();
+            let chunks = m.box_chunks(a, b).expect("a grid");
+            for c in chunks {
+                for k in 0..BoxChunk::N {
+                    if c.x0[k] == f64::INFINITY {
+                        assert_eq!(
+                            (c.x1[k], c.y0[k], c.y1[k]),
+                            (f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY)
+                        );
+                        continue;
+                    }
+                    let i = usize::from(c.wall[k]);
+                    let wb = m.wall_boxes[i];
+                    assert_eq!(
+                        (c.x0[k], c.x1[k], c.y0[k], c.y1[k]),
+                        (wb.x0, wb.x1, wb.y0, wb.y1)
+                    );
+                    got.push(i);
+                }
+            }
+            assert_eq!(chunks.len(), want.len().div_ceil(BoxChunk::N), "[{a}, {b}]");
+            want.sort();
+            got.sort();
+            assert_eq!(got, want, "[{a}, {b}]");
+        }
+        assert_eq!(
+            m.box_chunks(0.0, 2.0).map(|c| c.len()),
+            Some(m.walls.len().div_ceil(8))
+        );
     }
 
     fn close(a: f64, b: f64) -> bool {

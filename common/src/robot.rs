@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::geom::{point_segment_distance, segment_segment_distance, Arc};
 use crate::math::sin_cos;
-use crate::maze::{Maze, Rect, Segment, Vec2};
+use crate::maze::{BoxChunk, Maze, Rect, Segment, Vec2};
 use crate::spec::RobotSpec;
 
 /// Wheel speed difference (m/s) below which the motion is a straight line
@@ -186,6 +186,28 @@ fn path_bounds(path: &Path, from: Vec2, to: Vec2) -> Rect {
 pub fn collides(maze: &Maze, path: &Path, from: Vec2, to: Vec2, radius: f64) -> bool {
     let b = path_bounds(path, from, to);
     let (x0, x1, y0, y1) = (b.x0 - radius, b.x1 + radius, b.y0 - radius, b.y1 + radius);
+    if let Some(chunks) = maze.box_chunks(x0, x1) {
+        // The same broad phase on a chunk of walls at once, then the exact
+        // test on the walls that pass.
+        for c in chunks {
+            let pass = |k: usize| (c.x0[k] < x1) & (c.x1[k] > x0) & (c.y0[k] < y1) & (c.y1[k] > y0);
+            let mut any = false;
+            for k in 0..BoxChunk::N {
+                any |= pass(k);
+            }
+            if !any {
+                continue; // the common case: one vector test per bound
+            }
+            for k in 0..BoxChunk::N {
+                if pass(k)
+                    && path_distance(path, from, &maze.walls[usize::from(c.wall[k])]) < radius
+                {
+                    return true;
+                }
+            }
+        }
+        return false;
+    }
     maze.candidates(x0, x1).any(|i| {
         let wb = &maze.wall_boxes[i];
         // Broad phase: the wall's box against the path's box grown by the
