@@ -15,10 +15,164 @@
 //!
 //! Drawing and reports may use the standard library: they shape no result.
 
-/// `(sin x, cos x)`.
-#[inline]
+/// `(sin x, cos x)`: bitwise `libm::sincos(x)` (tested), with the
+/// arguments a simulation meets (`|x| < 2^20 π/2`) computed in line: the
+/// same FreeBSD/musl algorithm as `libm`'s (kernels `k_sin`, `k_cos` and the
+/// small- and medium-argument branches of `rem_pio2`), the same operations
+/// in the same order, so the epoch loops pay no call and run it in their
+/// own instruction set. Larger arguments, infinities and NaN go to `libm`.
+#[inline(always)]
 pub fn sin_cos(x: f64) -> (f64, f64) {
-    libm::sincos(x)
+    let ix = ((x.to_bits() >> 32) as u32) & 0x7fff_ffff;
+    // |x| ~< π/4
+    if ix <= 0x3fe9_21fb {
+        // |x| < 2^-27 √2: sin x = x and cos x = 1 to the last bit
+        if ix < 0x3e46_a09e {
+            return (x, 1.0);
+        }
+        return (k_sin(x, 0.0, false), k_cos(x, 0.0));
+    }
+    if ix >= 0x4139_21fb {
+        return libm::sincos(x);
+    }
+    let (n, y0, y1) = rem_pio2(x, ix);
+    let s = k_sin(y0, y1, true);
+    let c = k_cos(y0, y1);
+    match n & 3 {
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
+    }
+}
+
+// The port of `libm` 0.2's `sincos` (origin: FreeBSD `s_sin.c`, `k_sin.c`,
+// `k_cos.c`, `e_rem_pio2.c`; Copyright (C) 1993 by Sun Microsystems, Inc.;
+// "Permission to use, copy, modify, and distribute this software is freely
+// granted, provided that this notice is preserved").
+
+const S1: f64 = -1.666_666_666_666_663_243_48e-1;
+const S2: f64 = 8.333_333_333_322_489_461_24e-3;
+const S3: f64 = -1.984_126_982_985_794_931_34e-4;
+const S4: f64 = 2.755_731_370_707_006_767_89e-6;
+const S5: f64 = -2.505_076_025_340_686_341_95e-8;
+const S6: f64 = 1.589_690_995_211_550_102_21e-10;
+
+const C1: f64 = 4.166_666_666_666_660_190_37e-2;
+const C2: f64 = -1.388_888_888_887_410_957_49e-3;
+const C3: f64 = 2.480_158_728_947_672_941_78e-5;
+const C4: f64 = -2.755_731_435_139_066_330_35e-7;
+const C5: f64 = 2.087_572_321_298_174_827_90e-9;
+const C6: f64 = -1.135_964_755_778_819_482_65e-11;
+
+/// `sin(x + y)` on `[-π/4, π/4]`, `y` the tail of `x` (`with_tail`: `y` is
+/// not zero).
+#[inline(always)]
+fn k_sin(x: f64, y: f64, with_tail: bool) -> f64 {
+    let z = x * x;
+    let w = z * z;
+    let r = S2 + z * (S3 + z * S4) + z * w * (S5 + z * S6);
+    let v = z * x;
+    if with_tail {
+        x - ((z * (0.5 * y - v * r) - y) - v * S1)
+    } else {
+        x + v * (S1 + z * r)
+    }
+}
+
+/// `cos(x + y)` on `[-π/4, π/4]`.
+#[inline(always)]
+fn k_cos(x: f64, y: f64) -> f64 {
+    let z = x * x;
+    let w = z * z;
+    let r = z * (C1 + z * (C2 + z * C3)) + w * w * (C4 + z * (C5 + z * C6));
+    let hz = 0.5 * z;
+    let w = 1.0 - hz;
+    w + (((1.0 - w) - hz) + (z * r - x * y))
+}
+
+const TO_INT: f64 = 1.5 / f64::EPSILON;
+const INV_PIO2: f64 = 6.366_197_723_675_813_824_33e-1;
+const PIO2_1: f64 = 1.570_796_326_734_125_614_17;
+const PIO2_1T: f64 = 6.077_100_506_506_192_249_32e-11;
+const PIO2_2: f64 = 6.077_100_506_303_965_976_60e-11;
+const PIO2_2T: f64 = 2.022_266_248_795_950_631_54e-21;
+const PIO2_3: f64 = 2.022_266_248_711_166_455_80e-21;
+const PIO2_3T: f64 = 8.478_427_660_368_899_569_97e-32;
+
+/// `x = n π/2 + y0 + y1` for `π/4 ~< |x| < 2^20 π/2` (`ix`: the high word
+/// of `|x|`).
+#[inline(always)]
+fn rem_pio2(x: f64, ix: u32) -> (i32, f64, f64) {
+    let negative = x.is_sign_negative();
+    // `x - k π/2` in one round, good to 85 bits, when no cancellation.
+    let near = |k: f64, n: i32| {
+        if negative {
+            let z = x + k * PIO2_1;
+            let y0 = z + k * PIO2_1T;
+            (-n, y0, (z - y0) + k * PIO2_1T)
+        } else {
+            let z = x - k * PIO2_1;
+            let y0 = z - k * PIO2_1T;
+            (n, y0, (z - y0) - k * PIO2_1T)
+        }
+    };
+    if ix <= 0x400f_6a7a {
+        // |x| ~<= 5π/4
+        if (ix & 0xfffff) == 0x921fb {
+            return rem_pio2_medium(x, ix); // |x| ~= π/2 or π
+        }
+        if ix <= 0x4002_d97c {
+            return near(1.0, 1); // |x| ~<= 3π/4
+        }
+        return near(2.0, 2);
+    }
+    if ix <= 0x401c_463b {
+        // |x| ~<= 9π/4
+        if ix <= 0x4015_fdbc {
+            // |x| ~<= 7π/4
+            if ix == 0x4012_d97c {
+                return rem_pio2_medium(x, ix); // |x| ~= 3π/2
+            }
+            return near(3.0, 3);
+        }
+        if ix == 0x4019_21fb {
+            return rem_pio2_medium(x, ix); // |x| ~= 2π
+        }
+        return near(4.0, 4);
+    }
+    rem_pio2_medium(x, ix)
+}
+
+#[inline(always)]
+fn rem_pio2_medium(x: f64, ix: u32) -> (i32, f64, f64) {
+    // rint(x / (π/2)), round to nearest
+    let f_n = (x * INV_PIO2 + TO_INT) - TO_INT;
+    let n = f_n as i32;
+    let mut r = x - f_n * PIO2_1;
+    let mut w = f_n * PIO2_1T; // 1st round, good to 85 bits
+    let mut y0 = r - w;
+    let ex = (ix >> 20) as i32;
+    let ey = ((y0.to_bits() >> 52) as i32) & 0x7ff;
+    if ex - ey > 16 {
+        // 2nd round, good to 118 bits
+        let t = r;
+        w = f_n * PIO2_2;
+        r = t - w;
+        w = f_n * PIO2_2T - ((t - r) - w);
+        y0 = r - w;
+        let ey = ((y0.to_bits() >> 52) as i32) & 0x7ff;
+        if ex - ey > 49 {
+            // 3rd round, good to 151 bits, covers all cases
+            let t = r;
+            w = f_n * PIO2_3;
+            r = t - w;
+            w = f_n * PIO2_3T - ((t - r) - w);
+            y0 = r - w;
+        }
+    }
+    let y1 = (r - y0) - w;
+    (n, y0, y1)
 }
 
 /// `sin x`.
@@ -60,6 +214,37 @@ pub fn powf(x: f64, y: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sin_cos_is_bitwise_libm() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(29);
+        let mut xs: Vec<f64> = (0..2_000_000)
+            .map(|_| rng.random_range(-12.0..12.0))
+            .collect();
+        // Near every multiple of π/4 up to 2^21 π/2 (the branch points,
+        // where the reduction cancels), a few thousand ulps either side.
+        for k in (-64i64..=64).chain([1 << 19, 1 << 20, (1 << 20) + 1, 1 << 21]) {
+            let c = k as f64 * std::f64::consts::FRAC_PI_4;
+            for d in -3000i64..=3000 {
+                xs.push(f64::from_bits((c.to_bits() as i64 + d * 7) as u64));
+                xs.push(-f64::from_bits((c.to_bits() as i64 + d * 7) as u64));
+            }
+        }
+        // Every magnitude, and the special values.
+        xs.extend((0..200_000).map(|_| f64::from_bits(rng.random::<u64>())));
+        xs.extend([0.0, -0.0, 1e-300, -5e-324, 1e-9, 2e-8, f64::MIN_POSITIVE]);
+        xs.extend([f64::INFINITY, f64::NEG_INFINITY, f64::NAN, 1e300, -1e22]);
+        for x in xs {
+            let (s, c) = sin_cos(x);
+            let (ls, lc) = libm::sincos(x);
+            assert_eq!(
+                (s.to_bits(), c.to_bits()),
+                (ls.to_bits(), lc.to_bits()),
+                "sin_cos({x:e}) = ({s}, {c}), libm ({ls}, {lc})"
+            );
+        }
+    }
 
     #[test]
     fn math_agrees_with_std_to_an_ulp() {

@@ -70,7 +70,7 @@ pub fn advance(pose: Pose, v_left: f64, v_right: f64, axle: f64, dt: f64) -> (Po
 /// unless the heading was wrapped): the same values as [`advance`], bit for
 /// bit, with one `sin_cos` per step instead of three for callers that carry
 /// it over to the next step.
-#[inline]
+#[inline(always)]
 pub fn advance_sc(
     pose: Pose,
     sc0: (f64, f64),
