@@ -563,14 +563,28 @@ impl<'a> EsnLanes<'a> {
     #[inline(always)]
     fn step_body(&mut self, sensors: &[Lanes; N_SENSORS], wheels: &mut [Lanes; N_WHEELS]) {
         self.state.update(sensors);
-        let padded = self.state.x.len();
+        self.readout.wheels(&self.state, sensors, wheels);
+    }
+}
+
+impl EsnReadout {
+    /// The wheel commands of `state` (updated with `sensors`) through this
+    /// readout, the same for every lane.
+    #[inline(always)]
+    fn wheels(
+        &self,
+        state: &EsnState,
+        sensors: &[Lanes; N_SENSORS],
+        wheels: &mut [Lanes; N_WHEELS],
+    ) {
+        let padded = state.x.len();
         for (o, (wheel, w_out)) in wheels
             .iter_mut()
-            .zip(self.readout.w_out.chunks_exact(padded))
+            .zip(self.w_out.chunks_exact(padded))
             .enumerate()
         {
-            let mut acc = self.state.readout(w_out);
-            if let Some((wd, b)) = &self.readout.direct {
+            let mut acc = state.readout(w_out);
+            if let Some((wd, b)) = &self.direct {
                 for (w, s) in wd[o * N_SENSORS..(o + 1) * N_SENSORS].iter().zip(sensors) {
                     axpy(&mut acc, *w, s);
                 }
@@ -655,10 +669,21 @@ impl<'a> EsnPool<'a> {
         }
     }
 
+    /// One step; `uniform`: the readout of the genome every lane plays, if
+    /// they all play the same one (its weights, broadcast, are the lanes'
+    /// weights: the same products and sums).
     #[inline(always)]
-    fn step_body(&mut self, sensors: &[Lanes; N_SENSORS], wheels: &mut [Lanes; N_WHEELS]) {
+    fn step_body(
+        &mut self,
+        sensors: &[Lanes; N_SENSORS],
+        wheels: &mut [Lanes; N_WHEELS],
+        uniform: Option<&EsnReadout>,
+    ) {
         self.state.update(sensors);
         let padded = self.state.x.len();
+        if let Some(r) = uniform {
+            return r.wheels(&self.state, sensors, wheels);
+        }
         let direct = !self.wd.is_empty();
         for (o, (wheel, w_out)) in wheels
             .iter_mut()
@@ -745,7 +770,9 @@ fn pooled_body(
                 }
             }
         }
-        pool.step_body(&sensors, &mut wheels);
+        let first = slots[0].map(|p| p.task / k);
+        let uniform = first.filter(|&g| slots.iter().all(|s| s.is_some_and(|p| p.task / k == g)));
+        pool.step_body(&sensors, &mut wheels, uniform.map(|g| &readouts[g]));
         for l in 0..LANES {
             let Some(p) = slots[l].as_mut() else {
                 continue;
