@@ -149,26 +149,23 @@ fn rem_pio2_medium(x: f64, ix: u32) -> (i32, f64, f64) {
     // rint(x / (π/2)), round to nearest
     let f_n = (x * INV_PIO2 + TO_INT) - TO_INT;
     let n = f_n as i32;
+    let exponent = |y: f64| ((y.to_bits() >> 52) as i32) & 0x7ff;
+    // One more round: `t` less `f_n` times the next piece of π/2, `hi` + `lo`.
+    let another = |t: f64, hi: f64, lo: f64| {
+        let w = f_n * hi;
+        let r = t - w;
+        let w = f_n * lo - ((t - r) - w);
+        (r, w, r - w)
+    };
     let mut r = x - f_n * PIO2_1;
     let mut w = f_n * PIO2_1T; // 1st round, good to 85 bits
     let mut y0 = r - w;
     let ex = (ix >> 20) as i32;
-    let ey = ((y0.to_bits() >> 52) as i32) & 0x7ff;
-    if ex - ey > 16 {
-        // 2nd round, good to 118 bits
-        let t = r;
-        w = f_n * PIO2_2;
-        r = t - w;
-        w = f_n * PIO2_2T - ((t - r) - w);
-        y0 = r - w;
-        let ey = ((y0.to_bits() >> 52) as i32) & 0x7ff;
-        if ex - ey > 49 {
+    if ex - exponent(y0) > 16 {
+        (r, w, y0) = another(r, PIO2_2, PIO2_2T); // 2nd round, good to 118 bits
+        if ex - exponent(y0) > 49 {
             // 3rd round, good to 151 bits, covers all cases
-            let t = r;
-            w = f_n * PIO2_3;
-            r = t - w;
-            w = f_n * PIO2_3T - ((t - r) - w);
-            y0 = r - w;
+            (r, w, y0) = another(r, PIO2_3, PIO2_3T);
         }
     }
     let y1 = (r - y0) - w;
