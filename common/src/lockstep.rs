@@ -714,8 +714,9 @@ impl<'a> EsnPool<'a> {
 #[derive(Debug, Clone, Copy)]
 struct PoolSlot {
     task: usize,
-    /// `task % K`, the epoch (kept: a division per lane and step is not
-    /// free).
+    /// `task / K` and `task % K`, the genome and the epoch (kept: a
+    /// division per lane and step is not free).
+    genome: usize,
     epoch: usize,
     t: u32,
     s: LaneState,
@@ -746,12 +747,14 @@ fn pooled_body(
             return None;
         }
         next += 1;
-        pool.load(l, &readouts[task / k]);
+        let (genome, epoch) = (task / k, task % k);
+        pool.load(l, &readouts[genome]);
         Some(PoolSlot {
             task,
-            epoch: task % k,
+            genome,
+            epoch,
             t: 1,
-            s: LaneState::start(&prepared[task % k]),
+            s: LaneState::start(&prepared[epoch]),
         })
     };
     let mut slots: [Option<PoolSlot>; LANES] = [None; LANES];
@@ -770,8 +773,8 @@ fn pooled_body(
                 }
             }
         }
-        let first = slots[0].map(|p| p.task / k);
-        let uniform = first.filter(|&g| slots.iter().all(|s| s.is_some_and(|p| p.task / k == g)));
+        let first = slots[0].map(|p| p.genome);
+        let uniform = first.filter(|&g| slots.iter().all(|s| s.is_some_and(|p| p.genome == g)));
         pool.step_body(&sensors, &mut wheels, uniform.map(|g| &readouts[g]));
         for l in 0..LANES {
             let Some(p) = slots[l].as_mut() else {

@@ -570,7 +570,7 @@ mod tests {
         }
         assert_eq!(
             m.box_chunks(0.0, 2.0).map(|c| c.len()),
-            Some(m.walls.len().div_ceil(8))
+            Some(m.walls.len().div_ceil(BoxChunk::N))
         );
     }
 
