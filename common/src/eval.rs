@@ -11,7 +11,9 @@ use crate::epoch::{run_epoch, EpochDesc, EpochError, EpochOutcome, PreparedEpoch
 use crate::experiment::Experiment;
 use crate::fitness::mean_fitness;
 use crate::genome::Genome;
-use crate::lockstep::{build_lanes, evaluate_esn_batch, evaluate_lockstep, Isa};
+use crate::lockstep::{
+    build_lanes, evaluate_esn_batch, evaluate_lockstep, evaluate_neat_batch, Isa,
+};
 use crate::spec::ExperimentSpec;
 
 /// One genome's evaluation.
@@ -93,6 +95,10 @@ pub fn evaluate_prepared(
     // ESN genomes share the lanes: an epoch whose robot froze hands its
     // lane to the next (genome, epoch) of the batch.
     if let Some(r) = evaluate_esn_batch(spec, exp.context(), lane_ctx, prepared, genomes, isa) {
+        return r.map_err(|(index, source)| EvalError::Genome { index, source });
+    }
+    // NEAT networks run two at a time, their node updates interleaved.
+    if let Some(r) = evaluate_neat_batch(spec, exp.context(), lane_ctx, prepared, genomes, isa) {
         return r.map_err(|(index, source)| EvalError::Genome { index, source });
     }
     let mut controllers = genomes

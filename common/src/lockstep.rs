@@ -1006,26 +1006,85 @@ impl NeatLanes {
 
     #[inline(always)]
     fn step_body(&mut self, sensors: &[Lanes; N_SENSORS], wheels: &mut [Lanes; N_WHEELS]) {
+        self.set_inputs(sensors);
+        for k in 0..self.order.len() {
+            self.node(k);
+        }
+        self.wheels(wheels);
+    }
+
+    /// The input nodes take the sensors, the bias node `1`.
+    #[inline(always)]
+    fn set_inputs(&mut self, sensors: &[Lanes; N_SENSORS]) {
         for (&node, s) in self.inputs.iter().zip(sensors) {
             self.values[node as usize] = *s;
         }
         if let Some(b) = self.bias {
             self.values[b as usize] = [1.0; LANES];
         }
-        for (k, &node) in self.order.iter().enumerate() {
-            let (lo, hi) = (self.incoming[k] as usize, self.incoming[k + 1] as usize);
-            let mut z = [0.0f32; LANES];
-            for (&src, &w) in self.sources[lo..hi].iter().zip(&self.weights[lo..hi]) {
-                axpy(&mut z, w, &self.values[src as usize]);
-            }
-            self.values[node as usize] = sigmoid_lanes(&z);
+    }
+
+    /// The `k`-th node of the update order.
+    #[inline(always)]
+    fn node(&mut self, k: usize) {
+        let node = self.order[k];
+        let (lo, hi) = (self.incoming[k] as usize, self.incoming[k + 1] as usize);
+        let mut z = [0.0f32; LANES];
+        for (&src, &w) in self.sources[lo..hi].iter().zip(&self.weights[lo..hi]) {
+            axpy(&mut z, w, &self.values[src as usize]);
         }
+        self.values[node as usize] = sigmoid_lanes(&z);
+    }
+
+    /// The wheel commands `2y - 1` of the output nodes.
+    #[inline(always)]
+    fn wheels(&self, wheels: &mut [Lanes; N_WHEELS]) {
         for (wheel, &node) in wheels.iter_mut().zip(&self.outputs) {
             let y = &self.values[node as usize];
             for l in 0..LANES {
                 wheel[l] = 2.0 * y[l] - 1.0;
             }
         }
+    }
+}
+
+/// The steps of two NEAT networks at once, node by node in turn: a network
+/// is one chain of dependent `tanh`s (each node waits for the nodes it
+/// reads), and two independent chains overlap in the CPU. Each network's
+/// arithmetic is its own [`NeatLanes::step_body`]'s, in the same order; a
+/// network whose `sensors` are `None` (every lane frozen) is not stepped.
+#[inline(always)]
+fn neat_step_two(
+    a: &mut NeatLanes,
+    sa: Option<&[Lanes; N_SENSORS]>,
+    wa: &mut [Lanes; N_WHEELS],
+    b: &mut NeatLanes,
+    sb: Option<&[Lanes; N_SENSORS]>,
+    wb: &mut [Lanes; N_WHEELS],
+) {
+    let na = sa.map_or(0, |s| {
+        a.set_inputs(s);
+        a.order.len()
+    });
+    let nb = sb.map_or(0, |s| {
+        b.set_inputs(s);
+        b.order.len()
+    });
+    for k in 0..na.min(nb) {
+        a.node(k);
+        b.node(k);
+    }
+    for k in nb.min(na)..na {
+        a.node(k);
+    }
+    for k in na.min(nb)..nb {
+        b.node(k);
+    }
+    if sa.is_some() {
+        a.wheels(wa);
+    }
+    if sb.is_some() {
+        b.wheels(wb);
     }
 }
 
@@ -1232,59 +1291,240 @@ pub fn run_lanes(
     ) -> (Vec<EpochOutcome>, u64))
 }
 
+/// Up to [`LANES`] epochs side by side: their robots, which are still
+/// live, and the lanes' sensor readings and wheel commands.
+struct Group<'e> {
+    epochs: &'e [PreparedEpoch],
+    st: Vec<LaneState>,
+    live: [bool; LANES],
+    n_live: usize,
+    sensors: [Lanes; N_SENSORS],
+    wheels: [Lanes; N_WHEELS],
+    simulated: u64,
+}
+
+impl<'e> Group<'e> {
+    fn new(epochs: &'e [PreparedEpoch]) -> Self {
+        assert!(epochs.len() <= LANES, "at most {LANES} epochs per group");
+        let k = epochs.len();
+        let mut live = [false; LANES];
+        live[..k].iter_mut().for_each(|v| *v = true);
+        Group {
+            epochs,
+            st: epochs.iter().map(LaneState::start).collect(),
+            live,
+            n_live: k,
+            sensors: [[0.0f32; LANES]; N_SENSORS],
+            wheels: [[0.0f32; LANES]; N_WHEELS],
+            simulated: 0,
+        }
+    }
+
+    /// Every live lane's sensor readings of step `t`.
+    #[inline(always)]
+    fn sense(&mut self, t: u32, radius: f64, range: f64) {
+        let mut one = [0.0f32; N_SENSORS];
+        for (l, (s, e)) in self.st.iter().zip(self.epochs).enumerate() {
+            if self.live[l] {
+                s.sense(e, t, radius, range, &mut one);
+                for (kk, v) in one.iter().enumerate() {
+                    self.sensors[kk][l] = *v;
+                }
+            }
+        }
+    }
+
+    /// Every live lane moves by its wheel commands of step `t` (or
+    /// freezes).
+    #[inline(always)]
+    fn advance(&mut self, robot: &RobotSpec, t: u32) {
+        for (l, (s, e)) in self.st.iter_mut().zip(self.epochs).enumerate() {
+            if !self.live[l] {
+                continue;
+            }
+            self.simulated += 1;
+            if !s.advance(e, robot, t, [self.wheels[0][l], self.wheels[1][l]]) {
+                self.live[l] = false;
+                self.n_live -= 1;
+            }
+        }
+    }
+
+    /// The bookkeeping of step `t`, every lane.
+    #[inline(always)]
+    fn record(&mut self, t: u32) {
+        for (s, e) in self.st.iter_mut().zip(self.epochs) {
+            s.record(e, t);
+        }
+    }
+
+    fn outcomes(&self, steps: u32) -> Vec<EpochOutcome> {
+        self.st
+            .iter()
+            .zip(self.epochs)
+            .map(|(s, e)| s.outcome(e, steps))
+            .collect()
+    }
+}
+
 #[inline(always)]
 fn run_lanes_body(
     spec: &ExperimentSpec,
     epochs: &[PreparedEpoch],
     controller: &mut dyn LaneController,
 ) -> (Vec<EpochOutcome>, u64) {
-    assert!(epochs.len() <= LANES, "at most {LANES} epochs per group");
     let robot = &spec.robot;
     let (radius, range) = (robot.radius, spec.sensors.range);
     let steps = spec.epoch.steps;
-    let k = epochs.len();
+    let mut g = Group::new(epochs);
     controller.reset();
-    let mut st: Vec<LaneState> = epochs.iter().map(LaneState::start).collect();
-    let mut live = [false; LANES];
-    live[..k].iter_mut().for_each(|v| *v = true);
-    let mut n_live = k;
-    let mut sensors = [[0.0f32; LANES]; N_SENSORS];
-    let mut wheels = [[0.0f32; LANES]; N_WHEELS];
-    let mut simulated = 0u64;
-    let mut one = [0.0f32; N_SENSORS];
-
     for t in 1..=steps {
-        if n_live > 0 {
-            for (l, (s, e)) in st.iter().zip(epochs).enumerate() {
-                if live[l] {
-                    s.sense(e, t, radius, range, &mut one);
-                    for (kk, v) in one.iter().enumerate() {
-                        sensors[kk][l] = *v;
-                    }
-                }
-            }
-            controller.step(&sensors, &live, &mut wheels);
-            for (l, (s, e)) in st.iter_mut().zip(epochs).enumerate() {
-                if !live[l] {
-                    continue;
-                }
-                simulated += 1;
-                if !s.advance(e, robot, t, [wheels[0][l], wheels[1][l]]) {
-                    live[l] = false;
-                    n_live -= 1;
-                }
-            }
+        if g.n_live > 0 {
+            g.sense(t, radius, range);
+            controller.step(&g.sensors, &g.live, &mut g.wheels);
+            g.advance(robot, t);
         }
-        for (s, e) in st.iter_mut().zip(epochs) {
-            s.record(e, t);
+        g.record(t);
+    }
+    (g.outcomes(steps), g.simulated)
+}
+
+/// Two groups of epochs, each with its own NEAT network, side by side: the
+/// outcomes are bitwise those of [`run_lanes`] on each (the same per-lane
+/// operations; only the two networks' node updates alternate).
+#[inline(always)]
+fn run_neat_two_body(
+    spec: &ExperimentSpec,
+    ea: &[PreparedEpoch],
+    a: &mut NeatLanes,
+    eb: &[PreparedEpoch],
+    b: &mut NeatLanes,
+) -> [Vec<EpochOutcome>; 2] {
+    let robot = &spec.robot;
+    let (radius, range) = (robot.radius, spec.sensors.range);
+    let steps = spec.epoch.steps;
+    let (mut ga, mut gb) = (Group::new(ea), Group::new(eb));
+    a.reset();
+    b.reset();
+    for t in 1..=steps {
+        let (live_a, live_b) = (ga.n_live > 0, gb.n_live > 0);
+        if live_a {
+            ga.sense(t, radius, range);
+        }
+        if live_b {
+            gb.sense(t, radius, range);
+        }
+        if live_a || live_b {
+            neat_step_two(
+                a,
+                live_a.then_some(&ga.sensors),
+                &mut ga.wheels,
+                b,
+                live_b.then_some(&gb.sensors),
+                &mut gb.wheels,
+            );
+        }
+        if live_a {
+            ga.advance(robot, t);
+        }
+        if live_b {
+            gb.advance(robot, t);
+        }
+        ga.record(t);
+        gb.record(t);
+    }
+    [ga.outcomes(steps), gb.outcomes(steps)]
+}
+
+/// [`run_neat_two_body`] compiled for `isa`.
+fn run_neat_two(
+    spec: &ExperimentSpec,
+    ea: &[PreparedEpoch],
+    a: &mut NeatLanes,
+    eb: &[PreparedEpoch],
+    b: &mut NeatLanes,
+    isa: Isa,
+) -> [Vec<EpochOutcome>; 2] {
+    isa_call!(isa, run_neat_two_body(
+        spec: &ExperimentSpec,
+        ea: &[PreparedEpoch],
+        a: &mut NeatLanes,
+        eb: &[PreparedEpoch],
+        b: &mut NeatLanes,
+    ) -> [Vec<EpochOutcome>; 2])
+}
+
+/// Every NEAT genome of `genomes` through all `prepared` epochs, two
+/// (genome, group of [`LANES`] epochs) at a time ([`run_neat_two`]): the
+/// results are bitwise [`evaluate_lockstep`]'s on each genome. `None` when
+/// the experiment's controller is not NEAT; a genome that does not build
+/// fails with its index.
+pub fn evaluate_neat_batch(
+    spec: &ExperimentSpec,
+    ctx: &ControllerContext,
+    lane_ctx: &LaneContext,
+    prepared: &[PreparedEpoch],
+    genomes: &[Genome],
+    isa: Isa,
+) -> Option<Result<Vec<GenomeEval>, (usize, ControllerError)>> {
+    let ControllerSpec::Neat(n) = &spec.controller else {
+        return None;
+    };
+    let built = genomes
+        .iter()
+        .enumerate()
+        .map(|(i, g)| match g {
+            Genome::Neat(desc) => ctx
+                .validate(&spec.controller)
+                .and_then(|()| NeatController::new(n, desc))
+                .map(|c| NeatLanes::new(&c, isa))
+                .map_err(|e| (i, e)),
+            other => Err((
+                i,
+                match build_lanes(&spec.controller, ctx, lane_ctx, other, isa) {
+                    Err(e) => e,
+                    Ok(_) => {
+                        ControllerError::ContextMismatch("a NEAT genome must be a network".into())
+                    }
+                },
+            )),
+        })
+        .collect::<Result<Vec<_>, _>>();
+    let nets = match built {
+        Ok(n) => n,
+        Err(e) => return Some(Err(e)),
+    };
+    // One task per (genome, group); a genome with several groups plays
+    // each on its own copy of its network (every group starts from reset).
+    let groups: Vec<&[PreparedEpoch]> = prepared.chunks(LANES).collect();
+    let mut tasks: Vec<(usize, usize, NeatLanes)> = Vec::with_capacity(nets.len() * groups.len());
+    for (gi, net) in nets.into_iter().enumerate() {
+        for c in 1..groups.len() {
+            tasks.push((gi, c, net.clone()));
+        }
+        tasks.push((gi, 0, net));
+    }
+    let mut results: Vec<Vec<Vec<EpochOutcome>>> =
+        vec![vec![Vec::new(); groups.len()]; genomes.len()];
+    for pair in tasks.chunks_mut(2) {
+        match pair {
+            [(ga, ca, a), (gb, cb, b)] => {
+                let [oa, ob] = run_neat_two(spec, groups[*ca], a, groups[*cb], b, isa);
+                results[*ga][*ca] = oa;
+                results[*gb][*cb] = ob;
+            }
+            [(g, c, a)] => results[*g][*c] = run_lanes(spec, groups[*c], a).0,
+            _ => unreachable!("chunks of at most two"),
         }
     }
-    let outcomes = st
-        .iter()
-        .zip(epochs)
-        .map(|(s, e)| s.outcome(e, steps))
-        .collect();
-    (outcomes, simulated)
+    Some(Ok(results
+        .into_iter()
+        .map(|groups| {
+            let outcomes: Vec<EpochOutcome> = groups.into_iter().flatten().collect();
+            let fitness = mean_fitness(spec.fitness.kind, &outcomes);
+            GenomeEval { outcomes, fitness }
+        })
+        .collect()))
 }
 
 /// One genome's lane controller through all `prepared` epochs, [`LANES`] at a
@@ -1573,6 +1813,144 @@ mod tests {
     #[test]
     fn lockstep_neat_is_bitwise_the_reference() {
         assert_bitwise(ControllerSpec::Neat(NeatSpec::default()), 8, 1.0, 16);
+    }
+
+    /// NEAT batches, two networks at a time, give every genome bitwise the
+    /// reference's result: an odd number of genomes (one task alone), and
+    /// epoch counts that make several groups per genome (a pair of one
+    /// genome's own groups) or a partial group.
+    fn assert_neat_batch_bitwise(n_genomes: usize, k: u32) {
+        let mut spec = ExperimentSpec {
+            controller: ControllerSpec::Neat(NeatSpec::default()),
+            ..ExperimentSpec::default()
+        };
+        spec.epoch.epochs = k;
+        let exp = Experiment::new(spec, 11).unwrap();
+        let spec = exp.spec();
+        let descs = epochs(spec, 11, "neat-batch-test", 0, k as usize);
+        let prepared = PreparedEpoch::all(spec, &descs).unwrap();
+        // Networks of different sizes (one of a pair runs out of nodes
+        // first); every third one's output links weigh 0, so that its
+        // robots keep still and its epochs run to `T`.
+        let gs: Vec<Genome> = (0..n_genomes)
+            .map(|i| {
+                let mut d = random_desc(5 + 9 * ((5 * i + 1) % 4), 4, i as u64);
+                if i % 3 == 0 {
+                    for l in d.links.iter_mut().filter(|l| l.to == 9 || l.to == 10) {
+                        l.weight = 0.0;
+                    }
+                }
+                Genome::Neat(d)
+            })
+            .collect();
+        let want: Vec<GenomeEval> = gs
+            .iter()
+            .map(|g| {
+                let mut c = build(&spec.controller, exp.context(), g).unwrap();
+                evaluate_controller(spec, &prepared, c.as_mut())
+            })
+            .collect();
+        let frozen = want
+            .iter()
+            .flat_map(|w| &w.outcomes)
+            .filter(|o| o.collided_at.is_some())
+            .count();
+        assert!(
+            frozen > 0 && frozen < want.len() * k as usize,
+            "the batch must mix frozen and full epochs ({frozen})"
+        );
+        for isa in Isa::available() {
+            let got =
+                evaluate_neat_batch(spec, exp.context(), exp.lane_context(), &prepared, &gs, isa)
+                    .expect("a NEAT experiment")
+                    .unwrap();
+            assert_eq!(got.len(), want.len());
+            for (gi, (a, b)) in got.iter().zip(&want).enumerate() {
+                assert_eq!(a.outcomes.len(), b.outcomes.len());
+                assert_eq!(
+                    a.fitness.to_bits(),
+                    b.fitness.to_bits(),
+                    "genome {gi}, {isa:?}"
+                );
+                for (e, (x, y)) in a.outcomes.iter().zip(&b.outcomes).enumerate() {
+                    assert_eq!(
+                        format!("{x:?}"),
+                        format!("{y:?}"),
+                        "genome {gi}, epoch {e}, {isa:?}"
+                    );
+                    assert_eq!(x.mean_d2_target.to_bits(), y.mean_d2_target.to_bits());
+                    assert_eq!(x.min_d2_target.to_bits(), y.min_d2_target.to_bits());
+                    assert_eq!(x.min_d2_entry.to_bits(), y.min_d2_entry.to_bits());
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn neat_batch_two_at_a_time_is_bitwise_the_reference() {
+        assert_neat_batch_bitwise(7, 16);
+    }
+
+    #[test]
+    fn neat_batch_with_several_and_partial_groups_is_bitwise_the_reference() {
+        assert_neat_batch_bitwise(5, 21);
+        assert_neat_batch_bitwise(4, 40);
+    }
+
+    #[test]
+    fn neat_batch_refuses_a_bad_genome_with_its_index() {
+        let exp = Experiment::new(
+            ExperimentSpec {
+                controller: ControllerSpec::Neat(NeatSpec::default()),
+                ..ExperimentSpec::default()
+            },
+            3,
+        )
+        .unwrap();
+        let spec = exp.spec();
+        let descs = epochs(spec, 3, "neat-batch-test", 0, 16);
+        let prepared = PreparedEpoch::all(spec, &descs).unwrap();
+        let good = Genome::Neat(random_desc(5, 2, 1));
+        let mut broken = random_desc(5, 2, 2);
+        broken.links[0].weight = f64::NAN;
+        let gs = [good.clone(), good, Genome::Neat(broken.clone())];
+        let err = evaluate_neat_batch(
+            spec,
+            exp.context(),
+            exp.lane_context(),
+            &prepared,
+            &gs,
+            Isa::detect(),
+        )
+        .expect("a NEAT experiment")
+        .unwrap_err();
+        let want = build(&spec.controller, exp.context(), &Genome::Neat(broken))
+            .err()
+            .expect("a NaN weight is refused");
+        assert_eq!(format!("{err:?}"), format!("{:?}", (2, want)));
+        let dense = [Genome::Dense(vec![0.0; 3])];
+        let (index, _) = evaluate_neat_batch(
+            spec,
+            exp.context(),
+            exp.lane_context(),
+            &prepared,
+            &dense,
+            Isa::detect(),
+        )
+        .expect("a NEAT experiment")
+        .unwrap_err();
+        assert_eq!(index, 0);
+        // Not NEAT: not this path.
+        let esn = Experiment::new(ExperimentSpec::default(), 3).unwrap();
+        assert!(evaluate_neat_batch(
+            esn.spec(),
+            esn.context(),
+            esn.lane_context(),
+            &prepared,
+            &gs[..1],
+            Isa::detect()
+        )
+        .is_none());
     }
 
     #[test]
