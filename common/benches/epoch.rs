@@ -8,6 +8,7 @@
 //! simulates all 200 steps, and the controller still does all its work
 //! (the ESN reservoir and NEAT's hidden nodes run on the real sensor
 //! readings). The oracle's epoch is the reference for a moving robot.
+//! Batches: ESN genomes sharing the lanes, NEAT networks two at a time.
 
 use std::hint::black_box;
 
@@ -265,8 +266,61 @@ fn bench_esn_batch(c: &mut Criterion) {
     group.finish();
 }
 
+/// A batch of 16 still NEAT genomes (50 hidden nodes, output links 0, as
+/// `master bench`'s `neat50`): two networks at a time through
+/// `evaluate_prepared`, against one lockstep group per genome; throughput
+/// in robot-steps.
+fn bench_neat_batch(c: &mut Criterion) {
+    use common::eval::evaluate_prepared;
+    use common::lockstep::{build_lanes, evaluate_lockstep, Isa};
+    let spec = ExperimentSpec {
+        controller: ControllerSpec::Neat(NeatSpec::default()),
+        ..ExperimentSpec::default()
+    };
+    let exp = Experiment::new(spec, SEED).expect("the bench spec is valid");
+    let spec = exp.spec();
+    let k = spec.epoch.epochs as usize;
+    let prepared = PreparedEpoch::all(spec, &epochs(spec, SEED, "bench", 0, k))
+        .expect("drawn epochs are valid");
+    let genomes: Vec<Genome> = (0..16)
+        .map(|i| {
+            let mut d = random_desc(50, 5, i);
+            for l in &mut d.links {
+                if l.to == 9 || l.to == 10 {
+                    l.weight = 0.0;
+                }
+            }
+            Genome::Neat(d)
+        })
+        .collect();
+    let mut group = c.benchmark_group("neat_batch_16_still");
+    group.throughput(criterion::Throughput::Elements(
+        16 * k as u64 * u64::from(spec.epoch.steps),
+    ));
+    group.bench_function("two_networks_at_a_time", |b| {
+        b.iter(|| black_box(evaluate_prepared(&exp, &prepared, &genomes).expect("valid batch")))
+    });
+    group.bench_function("lockstep_per_genome", |b| {
+        b.iter(|| {
+            for g in &genomes {
+                let mut ctl = build_lanes(
+                    &spec.controller,
+                    exp.context(),
+                    exp.lane_context(),
+                    g,
+                    Isa::detect(),
+                )
+                .expect("valid genome");
+                black_box(evaluate_lockstep(spec, &prepared, ctl.as_mut()));
+            }
+        })
+    });
+    group.finish();
+}
+
 criterion_group!(
     benches,
+    bench_neat_batch,
     bench_esn_batch,
     bench_epochs,
     bench_controller_step,
