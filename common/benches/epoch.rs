@@ -215,9 +215,26 @@ fn bench_lane_controller_step(c: &mut Criterion) {
 /// different steps), through the pooled lanes of `evaluate_prepared` and
 /// through one lockstep group per genome; throughput in robot-steps
 /// actually simulated.
+/// Each genome through its own lockstep lanes, one group at a time: the
+/// batch paths' baseline.
+fn lockstep_per_genome(exp: &Experiment, prepared: &[PreparedEpoch], genomes: &[Genome]) {
+    use common::lockstep::{build_lanes, evaluate_lockstep, Isa};
+    let spec = exp.spec();
+    for g in genomes {
+        let mut ctl = build_lanes(
+            &spec.controller,
+            exp.context(),
+            exp.lane_context(),
+            g,
+            Isa::detect(),
+        )
+        .expect("valid genome");
+        black_box(evaluate_lockstep(spec, prepared, ctl.as_mut()));
+    }
+}
+
 fn bench_esn_batch(c: &mut Criterion) {
     use common::eval::{evaluate_controller, evaluate_prepared};
-    use common::lockstep::{build_lanes, evaluate_lockstep, Isa};
     let exp = Experiment::new(ExperimentSpec::default(), SEED).expect("the default spec is valid");
     let spec = exp.spec();
     let k = spec.epoch.epochs as usize;
@@ -249,19 +266,7 @@ fn bench_esn_batch(c: &mut Criterion) {
         b.iter(|| black_box(evaluate_prepared(&exp, &prepared, &genomes).expect("valid batch")))
     });
     group.bench_function("lockstep_per_genome", |b| {
-        b.iter(|| {
-            for g in &genomes {
-                let mut ctl = build_lanes(
-                    &spec.controller,
-                    exp.context(),
-                    exp.lane_context(),
-                    g,
-                    Isa::detect(),
-                )
-                .expect("valid genome");
-                black_box(evaluate_lockstep(spec, &prepared, ctl.as_mut()));
-            }
-        })
+        b.iter(|| lockstep_per_genome(&exp, &prepared, &genomes))
     });
     group.finish();
 }
@@ -272,7 +277,6 @@ fn bench_esn_batch(c: &mut Criterion) {
 /// in robot-steps.
 fn bench_neat_batch(c: &mut Criterion) {
     use common::eval::evaluate_prepared;
-    use common::lockstep::{build_lanes, evaluate_lockstep, Isa};
     let spec = ExperimentSpec {
         controller: ControllerSpec::Neat(NeatSpec::default()),
         ..ExperimentSpec::default()
@@ -301,19 +305,7 @@ fn bench_neat_batch(c: &mut Criterion) {
         b.iter(|| black_box(evaluate_prepared(&exp, &prepared, &genomes).expect("valid batch")))
     });
     group.bench_function("lockstep_per_genome", |b| {
-        b.iter(|| {
-            for g in &genomes {
-                let mut ctl = build_lanes(
-                    &spec.controller,
-                    exp.context(),
-                    exp.lane_context(),
-                    g,
-                    Isa::detect(),
-                )
-                .expect("valid genome");
-                black_box(evaluate_lockstep(spec, &prepared, ctl.as_mut()));
-            }
-        })
+        b.iter(|| lockstep_per_genome(&exp, &prepared, &genomes))
     });
     group.finish();
 }

@@ -1457,8 +1457,9 @@ fn run_neat_two(
 /// Every NEAT genome of `genomes` through all `prepared` epochs, two
 /// (genome, group of [`LANES`] epochs) at a time ([`run_neat_two`]): the
 /// results are bitwise [`evaluate_lockstep`]'s on each genome. `None` when
-/// the experiment's controller is not NEAT; a genome that does not build
-/// fails with its index.
+/// the experiment's controller is not NEAT or there are no epochs (the
+/// caller then runs [`evaluate_lockstep`] per genome); a genome that does
+/// not build fails with its index.
 pub fn evaluate_neat_batch(
     spec: &ExperimentSpec,
     ctx: &ControllerContext,
@@ -1470,6 +1471,9 @@ pub fn evaluate_neat_batch(
     let ControllerSpec::Neat(n) = &spec.controller else {
         return None;
     };
+    if prepared.is_empty() {
+        return None;
+    }
     let built = genomes
         .iter()
         .enumerate()
@@ -1701,11 +1705,28 @@ mod tests {
         let descs = epochs(spec, 11, "pooled-test", 0, k as usize);
         let prepared = PreparedEpoch::all(spec, &descs).unwrap();
         let gs = genomes(&spec.controller, n_genomes, 0.5);
+        assert_batch_bitwise(&exp, &prepared, &gs, |isa| {
+            evaluate_esn_batch(spec, exp.context(), exp.lane_context(), &prepared, &gs, isa)
+                .expect("an ESN experiment")
+                .unwrap()
+        });
+    }
+
+    /// A batch path's results (`batch`, for each instruction set) are
+    /// bitwise the reference's for every genome and epoch; the batch mixes
+    /// frozen and full epochs.
+    fn assert_batch_bitwise(
+        exp: &Experiment,
+        prepared: &[PreparedEpoch],
+        gs: &[Genome],
+        batch: impl Fn(Isa) -> Vec<GenomeEval>,
+    ) {
+        let spec = exp.spec();
         let want: Vec<GenomeEval> = gs
             .iter()
             .map(|g| {
                 let mut c = build(&spec.controller, exp.context(), g).unwrap();
-                evaluate_controller(spec, &prepared, c.as_mut())
+                evaluate_controller(spec, prepared, c.as_mut())
             })
             .collect();
         let frozen = want
@@ -1714,16 +1735,14 @@ mod tests {
             .filter(|o| o.collided_at.is_some())
             .count();
         assert!(
-            frozen > 0 && frozen < want.len() * k as usize,
+            frozen > 0 && frozen < want.len() * prepared.len(),
             "the batch must mix frozen and full epochs ({frozen})"
         );
         for isa in Isa::available() {
-            let got =
-                evaluate_esn_batch(spec, exp.context(), exp.lane_context(), &prepared, &gs, isa)
-                    .expect("an ESN experiment")
-                    .unwrap();
+            let got = batch(isa);
             assert_eq!(got.len(), want.len());
             for (gi, (a, b)) in got.iter().zip(&want).enumerate() {
+                assert_eq!(a.outcomes.len(), b.outcomes.len());
                 assert_eq!(
                     a.fitness.to_bits(),
                     b.fitness.to_bits(),
@@ -1843,47 +1862,11 @@ mod tests {
                 Genome::Neat(d)
             })
             .collect();
-        let want: Vec<GenomeEval> = gs
-            .iter()
-            .map(|g| {
-                let mut c = build(&spec.controller, exp.context(), g).unwrap();
-                evaluate_controller(spec, &prepared, c.as_mut())
-            })
-            .collect();
-        let frozen = want
-            .iter()
-            .flat_map(|w| &w.outcomes)
-            .filter(|o| o.collided_at.is_some())
-            .count();
-        assert!(
-            frozen > 0 && frozen < want.len() * k as usize,
-            "the batch must mix frozen and full epochs ({frozen})"
-        );
-        for isa in Isa::available() {
-            let got =
-                evaluate_neat_batch(spec, exp.context(), exp.lane_context(), &prepared, &gs, isa)
-                    .expect("a NEAT experiment")
-                    .unwrap();
-            assert_eq!(got.len(), want.len());
-            for (gi, (a, b)) in got.iter().zip(&want).enumerate() {
-                assert_eq!(a.outcomes.len(), b.outcomes.len());
-                assert_eq!(
-                    a.fitness.to_bits(),
-                    b.fitness.to_bits(),
-                    "genome {gi}, {isa:?}"
-                );
-                for (e, (x, y)) in a.outcomes.iter().zip(&b.outcomes).enumerate() {
-                    assert_eq!(
-                        format!("{x:?}"),
-                        format!("{y:?}"),
-                        "genome {gi}, epoch {e}, {isa:?}"
-                    );
-                    assert_eq!(x.mean_d2_target.to_bits(), y.mean_d2_target.to_bits());
-                    assert_eq!(x.min_d2_target.to_bits(), y.min_d2_target.to_bits());
-                    assert_eq!(x.min_d2_entry.to_bits(), y.min_d2_entry.to_bits());
-                }
-            }
-        }
+        assert_batch_bitwise(&exp, &prepared, &gs, |isa| {
+            evaluate_neat_batch(spec, exp.context(), exp.lane_context(), &prepared, &gs, isa)
+                .expect("a NEAT experiment")
+                .unwrap()
+        });
     }
 
     #[test]
@@ -1940,7 +1923,16 @@ mod tests {
         .expect("a NEAT experiment")
         .unwrap_err();
         assert_eq!(index, 0);
-        // Not NEAT: not this path.
+        // No epochs, or not NEAT: not this path.
+        assert!(evaluate_neat_batch(
+            spec,
+            exp.context(),
+            exp.lane_context(),
+            &[],
+            &gs,
+            Isa::detect()
+        )
+        .is_none());
         let esn = Experiment::new(ExperimentSpec::default(), 3).unwrap();
         assert!(evaluate_neat_batch(
             esn.spec(),
