@@ -37,16 +37,35 @@ fn setup(controller: ControllerSpec) -> (Experiment, PreparedEpoch) {
 fn stationary(spec: &ControllerSpec) -> Genome {
     match spec.genome_len() {
         Some(n) => Genome::Dense(vec![0.0; n]),
-        None => {
-            let mut d = random_desc(50, 5, 7);
-            for l in &mut d.links {
-                if l.to == 9 || l.to == 10 {
-                    l.weight = 0.0; // outputs stay at sig(0) = 0.5: wheels 0
-                }
-            }
-            Genome::Neat(d)
+        None => still_neat(7),
+    }
+}
+
+/// A random NEAT network of 50 hidden nodes whose output links weigh 0:
+/// the outputs stay at sig(0) = 0.5, so the wheels stay at 0.
+fn still_neat(seed: u64) -> Genome {
+    let mut d = random_desc(50, 5, seed);
+    for l in &mut d.links {
+        if l.to == 9 || l.to == 10 {
+            l.weight = 0.0;
         }
     }
+    Genome::Neat(d)
+}
+
+/// The experiment of `controller` (every other setting the default) and
+/// its `K` epochs.
+fn experiment(controller: ControllerSpec) -> (Experiment, Vec<PreparedEpoch>) {
+    let spec = ExperimentSpec {
+        controller,
+        ..ExperimentSpec::default()
+    };
+    let exp = Experiment::new(spec, SEED).expect("the bench spec is valid");
+    let spec = exp.spec();
+    let k = spec.epoch.epochs as usize;
+    let prepared = PreparedEpoch::all(spec, &epochs(spec, SEED, "bench", 0, k))
+        .expect("drawn epochs are valid");
+    (exp, prepared)
 }
 
 fn bench_epochs(c: &mut Criterion) {
@@ -128,15 +147,9 @@ fn bench_lockstep(c: &mut Criterion) {
         ("neat50", ControllerSpec::Neat(NeatSpec::default())),
     ];
     for (name, controller) in cases {
-        let spec = ExperimentSpec {
-            controller,
-            ..ExperimentSpec::default()
-        };
-        let exp = Experiment::new(spec, SEED).expect("the bench spec is valid");
+        let (exp, prepared) = experiment(controller);
         let spec = exp.spec();
         let k = spec.epoch.epochs as usize;
-        let prepared = PreparedEpoch::all(spec, &epochs(spec, SEED, "bench", 0, k))
-            .expect("drawn epochs are valid");
         let lane_ctx = LaneContext::new(&spec.controller, exp.context()).expect("valid context");
         let genome = stationary(&spec.controller);
         let mut ctl = build_lanes(
@@ -211,10 +224,6 @@ fn bench_lane_controller_step(c: &mut Criterion) {
     group.finish();
 }
 
-/// A batch of moving ESN genomes (random readouts: robots that freeze at
-/// different steps), through the pooled lanes of `evaluate_prepared` and
-/// through one lockstep group per genome; throughput in robot-steps
-/// actually simulated.
 /// Each genome through its own lockstep lanes, one group at a time: the
 /// batch paths' baseline.
 fn lockstep_per_genome(exp: &Experiment, prepared: &[PreparedEpoch], genomes: &[Genome]) {
@@ -233,13 +242,14 @@ fn lockstep_per_genome(exp: &Experiment, prepared: &[PreparedEpoch], genomes: &[
     }
 }
 
+/// A batch of moving ESN genomes (random readouts: robots that freeze at
+/// different steps), through the pooled lanes of `evaluate_prepared` and
+/// through one lockstep group per genome; throughput in robot-steps
+/// actually simulated.
 fn bench_esn_batch(c: &mut Criterion) {
     use common::eval::{evaluate_controller, evaluate_prepared};
-    let exp = Experiment::new(ExperimentSpec::default(), SEED).expect("the default spec is valid");
+    let (exp, prepared) = experiment(ControllerSpec::default());
     let spec = exp.spec();
-    let k = spec.epoch.epochs as usize;
-    let prepared = PreparedEpoch::all(spec, &epochs(spec, SEED, "bench", 0, k))
-        .expect("drawn epochs are valid");
     let genomes: Vec<Genome> = (0..12)
         .map(|i| {
             Genome::Dense(
@@ -277,26 +287,10 @@ fn bench_esn_batch(c: &mut Criterion) {
 /// in robot-steps.
 fn bench_neat_batch(c: &mut Criterion) {
     use common::eval::evaluate_prepared;
-    let spec = ExperimentSpec {
-        controller: ControllerSpec::Neat(NeatSpec::default()),
-        ..ExperimentSpec::default()
-    };
-    let exp = Experiment::new(spec, SEED).expect("the bench spec is valid");
+    let (exp, prepared) = experiment(ControllerSpec::Neat(NeatSpec::default()));
     let spec = exp.spec();
-    let k = spec.epoch.epochs as usize;
-    let prepared = PreparedEpoch::all(spec, &epochs(spec, SEED, "bench", 0, k))
-        .expect("drawn epochs are valid");
-    let genomes: Vec<Genome> = (0..16)
-        .map(|i| {
-            let mut d = random_desc(50, 5, i);
-            for l in &mut d.links {
-                if l.to == 9 || l.to == 10 {
-                    l.weight = 0.0;
-                }
-            }
-            Genome::Neat(d)
-        })
-        .collect();
+    let k = prepared.len();
+    let genomes: Vec<Genome> = (0..16).map(still_neat).collect();
     let mut group = c.benchmark_group("neat_batch_16_still");
     group.throughput(criterion::Throughput::Elements(
         16 * k as u64 * u64::from(spec.epoch.steps),

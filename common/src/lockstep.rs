@@ -28,7 +28,7 @@
 
 use crate::controller::esn::{EsnSpec, Reservoir};
 use crate::controller::mlp::MlpSpec;
-use crate::controller::neat::NeatController;
+use crate::controller::neat::{NeatController, NeatSpec};
 use crate::controller::tanh::tanh;
 use crate::controller::{
     build, dense_f32, ControllerContext, ControllerError, ControllerSpec, N_SENSORS, N_WHEELS,
@@ -38,7 +38,7 @@ use crate::eval::GenomeEval;
 use crate::fitness::mean_fitness;
 use crate::genome::Genome;
 use crate::math::sin_cos;
-use crate::neat_net::steepened_sigmoid;
+use crate::neat_net::{steepened_sigmoid, NeatNetworkDesc};
 use crate::robot::{command, start_pose, step_sc, Pose, StepOutcome};
 use crate::sensors::read_fast;
 use crate::spec::{ExperimentSpec, RobotSpec};
@@ -844,15 +844,10 @@ pub fn evaluate_esn_batch(
         .enumerate()
         .map(|(i, g)| match g {
             Genome::Dense(v) => EsnReadout::new(t, v).map_err(|e| (i, e)),
-            other => Err((
-                i,
-                match build_lanes(&spec.controller, ctx, lane_ctx, other, isa) {
-                    Err(e) => e,
-                    Ok(_) => ControllerError::ContextMismatch(
-                        "the ESN's genome must be a dense vector".into(),
-                    ),
-                },
-            )),
+            other => {
+                let what = "the ESN's genome must be a dense vector";
+                Err(wrong_genome((i, other), spec, ctx, lane_ctx, isa, what))
+            }
         })
         .collect::<Result<Vec<_>, _>>();
     let readouts = match readouts {
@@ -1070,14 +1065,16 @@ fn neat_step_two(
         b.set_inputs(s);
         b.order.len()
     });
-    for k in 0..na.min(nb) {
+    let both = na.min(nb);
+    for k in 0..both {
         a.node(k);
         b.node(k);
     }
-    for k in nb.min(na)..na {
+    // The longer network's remaining nodes (one of these ranges is empty).
+    for k in both..na {
         a.node(k);
     }
-    for k in na.min(nb)..nb {
+    for k in both..nb {
         b.node(k);
     }
     if sa.is_some() {
@@ -1147,11 +1144,7 @@ pub fn build_lanes<'a>(
         }
         (ControllerSpec::Mlp(m), _, Genome::Dense(g)) => Ok(Box::new(MlpLanes::new(m, g, isa)?)),
         (ControllerSpec::Neat(n), _, Genome::Neat(desc)) => {
-            ctx.validate(spec)?;
-            Ok(Box::new(NeatLanes::new(
-                &NeatController::new(n, desc)?,
-                isa,
-            )))
+            Ok(Box::new(neat_lanes(spec, n, ctx, desc, isa)?))
         }
         // Every mismatch: `build` names the error.
         _ => match build(spec, ctx, genome) {
@@ -1162,6 +1155,36 @@ pub fn build_lanes<'a>(
             ))),
         },
     }
+}
+
+/// The lane form of NEAT genome `desc` (`n` is `spec`'s NEAT part), with
+/// [`crate::controller::build`]'s checks.
+fn neat_lanes(
+    spec: &ControllerSpec,
+    n: &NeatSpec,
+    ctx: &ControllerContext,
+    desc: &NeatNetworkDesc,
+    isa: Isa,
+) -> Result<NeatLanes, ControllerError> {
+    ctx.validate(spec)?;
+    Ok(NeatLanes::new(&NeatController::new(n, desc)?, isa))
+}
+
+/// Genome `index` is of the wrong kind for a batch path of `spec`: the
+/// error [`build_lanes`] gives for it, or a context mismatch naming `what`.
+fn wrong_genome(
+    (index, genome): (usize, &Genome),
+    spec: &ExperimentSpec,
+    ctx: &ControllerContext,
+    lane_ctx: &LaneContext,
+    isa: Isa,
+    what: &str,
+) -> (usize, ControllerError) {
+    let e = match build_lanes(&spec.controller, ctx, lane_ctx, genome, isa) {
+        Err(e) => e,
+        Ok(_) => ControllerError::ContextMismatch(what.into()),
+    };
+    (index, e)
 }
 
 /// Per-lane bookkeeping of an epoch (the same as [`crate::epoch::run_epoch`]).
@@ -1478,20 +1501,13 @@ pub fn evaluate_neat_batch(
         .iter()
         .enumerate()
         .map(|(i, g)| match g {
-            Genome::Neat(desc) => ctx
-                .validate(&spec.controller)
-                .and_then(|()| NeatController::new(n, desc))
-                .map(|c| NeatLanes::new(&c, isa))
-                .map_err(|e| (i, e)),
-            other => Err((
-                i,
-                match build_lanes(&spec.controller, ctx, lane_ctx, other, isa) {
-                    Err(e) => e,
-                    Ok(_) => {
-                        ControllerError::ContextMismatch("a NEAT genome must be a network".into())
-                    }
-                },
-            )),
+            Genome::Neat(desc) => {
+                neat_lanes(&spec.controller, n, ctx, desc, isa).map_err(|e| (i, e))
+            }
+            other => {
+                let what = "a NEAT genome must be a network";
+                Err(wrong_genome((i, other), spec, ctx, lane_ctx, isa, what))
+            }
         })
         .collect::<Result<Vec<_>, _>>();
     let nets = match built {
@@ -1550,7 +1566,7 @@ pub fn evaluate_lockstep(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::controller::neat::{random_desc, NeatSpec};
+    use crate::controller::neat::random_desc;
     use crate::epoch::epochs;
     use crate::eval::evaluate_controller;
     use crate::seeds::{rng, uniform};
