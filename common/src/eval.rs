@@ -12,10 +12,9 @@ use crate::experiment::Experiment;
 use crate::fitness::mean_fitness;
 use crate::genome::Genome;
 use crate::lockstep::{
-    build_lanes, evaluate_esn_batch, evaluate_lockstep, evaluate_neat_batch, EsnBatch, Isa, LANES,
+    build_lanes, evaluate_esn_batch, evaluate_lockstep, evaluate_neat_batch, Isa,
 };
 use crate::spec::ExperimentSpec;
-use rayon::prelude::*;
 
 /// One genome's evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -72,73 +71,6 @@ pub fn parallel_chunk(genomes: usize, threads: usize) -> usize {
     }
 }
 
-/// [`evaluate_prepared`] spread over the threads of the current rayon pool:
-/// the same results (a genome's result depends only on itself) and the
-/// same errors. ESN batches share one queue of (genome, epoch) tasks
-/// between the threads ([`EsnBatch`]), so that no thread waits for another
-/// and no lane idles before the batch's last tasks; other controllers split
-/// the genomes into a few tasks per thread ([`parallel_chunk`]).
-pub fn evaluate_parallel(
-    exp: &Experiment,
-    prepared: &[PreparedEpoch],
-    genomes: &[Genome],
-) -> Result<Vec<GenomeEval>, EvalError> {
-    check_prepared(exp.spec(), prepared)?;
-    let threads = rayon::current_num_threads();
-    if threads > 1 && !genomes.is_empty() {
-        let batch = EsnBatch::new(
-            exp.spec(),
-            exp.context(),
-            exp.lane_context(),
-            prepared,
-            genomes,
-            Isa::detect(),
-        );
-        if let Some(batch) = batch {
-            let batch = batch.map_err(|(index, source)| EvalError::Genome { index, source })?;
-            // No more runners than the tasks fill lane groups.
-            let runners = threads.min(batch.tasks().div_ceil(LANES));
-            let parts: Vec<Vec<(usize, EpochOutcome)>> = (0..runners)
-                .into_par_iter()
-                .with_max_len(1)
-                .map(|_| batch.run())
-                .collect();
-            return Ok(batch.finish(parts));
-        }
-    }
-    let chunk = parallel_chunk(genomes.len(), threads);
-    let per_chunk: Vec<Result<Vec<GenomeEval>, EvalError>> = genomes
-        .par_chunks(chunk)
-        .with_max_len(1)
-        .enumerate()
-        .map(|(c, gs)| {
-            evaluate_prepared(exp, prepared, gs).map_err(|e| match e {
-                EvalError::Genome { index, source } => EvalError::Genome {
-                    index: c * chunk + index,
-                    source,
-                },
-                other => other,
-            })
-        })
-        .collect();
-    let mut out = Vec::with_capacity(genomes.len());
-    for r in per_chunk {
-        out.extend(r?);
-    }
-    Ok(out)
-}
-
-/// What [`evaluate_prepared`] checks of the epochs before anything else.
-fn check_prepared(spec: &ExperimentSpec, prepared: &[PreparedEpoch]) -> Result<(), EvalError> {
-    if prepared.is_empty() {
-        return Err(EvalError::NoEpochs);
-    }
-    for (i, e) in prepared.iter().enumerate() {
-        e.check_steps(spec, i)?;
-    }
-    Ok(())
-}
-
 /// [`evaluate_batch`] on epochs already prepared (so a caller that splits
 /// one generation into several batches can build the noise tables once).
 pub fn evaluate_prepared(
@@ -146,8 +78,13 @@ pub fn evaluate_prepared(
     prepared: &[PreparedEpoch],
     genomes: &[Genome],
 ) -> Result<Vec<GenomeEval>, EvalError> {
+    if prepared.is_empty() {
+        return Err(EvalError::NoEpochs);
+    }
     let spec = exp.spec();
-    check_prepared(spec, prepared)?;
+    for (i, e) in prepared.iter().enumerate() {
+        e.check_steps(spec, i)?;
+    }
     if genomes.is_empty() {
         return Ok(Vec::new());
     }

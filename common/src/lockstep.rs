@@ -42,7 +42,6 @@ use crate::neat_net::{steepened_sigmoid, NeatNetworkDesc};
 use crate::robot::{command, start_pose, step_sc, Pose, StepOutcome};
 use crate::sensors::read_fast;
 use crate::spec::{ExperimentSpec, RobotSpec};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Epochs run side by side (the paper's `K = 16`).
 pub const LANES: usize = 16;
@@ -723,32 +722,31 @@ struct PoolSlot {
     s: LaneState,
 }
 
-/// The (genome, epoch) tasks of `readouts` × `prepared` (task `g·K + e`)
-/// that this runner takes from `next`, the lanes shared by all of them:
-/// each taken task's outcome with its index, bitwise that of
-/// [`evaluate_lockstep`] on the genome (the lane, the runner and the other
-/// lanes' tasks do not matter). Always inlined, so that [`run_pooled`]'s
-/// wrappers compile it for their instruction set.
+/// Every genome of `readouts` through all `prepared` epochs, the lanes
+/// shared by the whole batch: the outcomes (in genome, then epoch order)
+/// are bitwise those of [`evaluate_lockstep`] on each genome. Always
+/// inlined, so that [`run_pooled`]'s wrappers compile it for their
+/// instruction set.
 #[inline(always)]
 fn pooled_body(
     spec: &ExperimentSpec,
     prepared: &[PreparedEpoch],
     pool: &mut EsnPool,
     readouts: &[EsnReadout],
-    next: &AtomicUsize,
-) -> Vec<(usize, EpochOutcome)> {
+) -> Vec<EpochOutcome> {
     let robot = &spec.robot;
     let (radius, range) = (robot.radius, spec.sensors.range);
     let steps = spec.epoch.steps;
     let k = prepared.len();
     let tasks = readouts.len() * k;
-    let mut outcomes: Vec<(usize, EpochOutcome)> = Vec::new();
-    let begin = |pool: &mut EsnPool, l: usize| -> Option<PoolSlot> {
-        // Tasks are handed out once each, whichever runner asks first.
-        let task = next.fetch_add(1, Ordering::Relaxed);
+    let mut outcomes: Vec<Option<EpochOutcome>> = vec![None; tasks];
+    let mut next = 0usize;
+    let mut begin = |pool: &mut EsnPool, l: usize| -> Option<PoolSlot> {
+        let task = next;
         if task >= tasks {
             return None;
         }
+        next += 1;
         let (genome, epoch) = (task / k, task % k);
         pool.load(l, &readouts[genome]);
         Some(PoolSlot {
@@ -795,11 +793,14 @@ fn pooled_body(
             for t in p.t + 1..=steps {
                 p.s.record(e, t);
             }
-            outcomes.push((p.task, p.s.outcome(e, steps)));
+            outcomes[p.task] = Some(p.s.outcome(e, steps));
             slots[l] = begin(pool, l);
         }
     }
     outcomes
+        .into_iter()
+        .map(|o| o.expect("every task ran to its end"))
+        .collect()
 }
 
 /// [`pooled_body`] compiled for the controller's instruction set.
@@ -808,16 +809,14 @@ fn run_pooled(
     prepared: &[PreparedEpoch],
     pool: &mut EsnPool,
     readouts: &[EsnReadout],
-    next: &AtomicUsize,
     isa: Isa,
-) -> Vec<(usize, EpochOutcome)> {
+) -> Vec<EpochOutcome> {
     isa_call!(isa, pooled_body(
         spec: &ExperimentSpec,
         prepared: &[PreparedEpoch],
         pool: &mut EsnPool,
         readouts: &[EsnReadout],
-        next: &AtomicUsize,
-    ) -> Vec<(usize, EpochOutcome)>)
+    ) -> Vec<EpochOutcome>)
 }
 
 /// A batch of ESN genomes through all `prepared` epochs with the lanes
@@ -834,119 +833,36 @@ pub fn evaluate_esn_batch(
     genomes: &[Genome],
     isa: Isa,
 ) -> Option<Result<Vec<GenomeEval>, (usize, ControllerError)>> {
-    let batch = match EsnBatch::new(spec, ctx, lane_ctx, prepared, genomes, isa)? {
-        Ok(b) => b,
+    let (ControllerSpec::Esn(_), LaneContext::Esn(t)) = (&spec.controller, lane_ctx) else {
+        return None;
+    };
+    if spec.epoch.steps == 0 || prepared.is_empty() {
+        return None;
+    }
+    let readouts = genomes
+        .iter()
+        .enumerate()
+        .map(|(i, g)| match g {
+            Genome::Dense(v) => EsnReadout::new(t, v).map_err(|e| (i, e)),
+            other => {
+                let what = "the ESN's genome must be a dense vector";
+                Err(wrong_genome((i, other), spec, ctx, lane_ctx, isa, what))
+            }
+        })
+        .collect::<Result<Vec<_>, _>>();
+    let readouts = match readouts {
+        Ok(r) => r,
         Err(e) => return Some(Err(e)),
     };
-    let part = batch.run();
-    Some(Ok(batch.finish([part])))
-}
-
-/// An ESN batch whose (genome, epoch) tasks several threads can share:
-/// each thread calls [`EsnBatch::run`], which plays tasks on its own
-/// [`EsnPool`] until none is left, and [`EsnBatch::finish`] puts the
-/// outcomes back in order. A task's outcome does not depend on which
-/// thread or lane played it, so the results are bitwise
-/// [`evaluate_esn_batch`]'s whatever the number of threads; and the
-/// threads finish together (a thread whose lanes run out of tasks stops,
-/// while the others still have theirs to end), where splitting the genomes
-/// between threads leaves each split's last lanes idle and one thread
-/// waiting for the other.
-#[derive(Debug)]
-pub struct EsnBatch<'a> {
-    spec: &'a ExperimentSpec,
-    tables: &'a EsnTables,
-    prepared: &'a [PreparedEpoch],
-    readouts: Vec<EsnReadout>,
-    isa: Isa,
-    next: AtomicUsize,
-}
-
-impl<'a> EsnBatch<'a> {
-    /// Check and lay out every genome's readout. `None` if the experiment's
-    /// controller is not an ESN, or there are no epochs or no steps; a bad
-    /// genome is refused as [`build_lanes`] refuses it, with its index.
-    pub fn new(
-        spec: &'a ExperimentSpec,
-        ctx: &ControllerContext,
-        lane_ctx: &'a LaneContext,
-        prepared: &'a [PreparedEpoch],
-        genomes: &[Genome],
-        isa: Isa,
-    ) -> Option<Result<Self, (usize, ControllerError)>> {
-        let (ControllerSpec::Esn(_), LaneContext::Esn(t)) = (&spec.controller, lane_ctx) else {
-            return None;
-        };
-        if spec.epoch.steps == 0 || prepared.is_empty() {
-            return None;
-        }
-        let readouts = genomes
-            .iter()
-            .enumerate()
-            .map(|(i, g)| match g {
-                Genome::Dense(v) => EsnReadout::new(t, v).map_err(|e| (i, e)),
-                other => {
-                    let what = "the ESN's genome must be a dense vector";
-                    Err(wrong_genome((i, other), spec, ctx, lane_ctx, isa, what))
-                }
-            })
-            .collect::<Result<Vec<_>, _>>();
-        Some(readouts.map(|readouts| Self {
-            spec,
-            tables: t,
-            prepared,
-            readouts,
-            isa,
-            next: AtomicUsize::new(0),
-        }))
-    }
-
-    /// The batch's (genome, epoch) tasks.
-    pub fn tasks(&self) -> usize {
-        self.readouts.len() * self.prepared.len()
-    }
-
-    /// Play tasks until none is left (call it from as many threads as
-    /// wanted): the outcomes of the tasks this call played, with their
-    /// indices.
-    pub fn run(&self) -> Vec<(usize, EpochOutcome)> {
-        let mut pool = EsnPool::new(self.tables);
-        run_pooled(
-            self.spec,
-            self.prepared,
-            &mut pool,
-            &self.readouts,
-            &self.next,
-            self.isa,
-        )
-    }
-
-    /// Every genome's result, in genome order, from the parts that
-    /// [`EsnBatch::run`] returned once every call ended.
-    ///
-    /// # Panics
-    /// If a task was never played: some [`EsnBatch::run`] call's part is
-    /// missing.
-    pub fn finish(
-        &self,
-        parts: impl IntoIterator<Item = Vec<(usize, EpochOutcome)>>,
-    ) -> Vec<GenomeEval> {
-        let mut outcomes: Vec<Option<EpochOutcome>> = vec![None; self.tasks()];
-        for (task, o) in parts.into_iter().flatten() {
-            outcomes[task] = Some(o);
-        }
-        let outcomes: Vec<EpochOutcome> = outcomes
-            .into_iter()
-            .map(|o| o.expect("every task was played by some run"))
-            .collect();
-        outcomes
-            .chunks_exact(self.prepared.len())
-            .map(|o| GenomeEval {
-                outcomes: o.to_vec(),
-                fitness: mean_fitness(self.spec.fitness.kind, o),
-            })
-            .collect()
-    }
+    let mut pool = EsnPool::new(t);
+    let outcomes = run_pooled(spec, prepared, &mut pool, &readouts, isa);
+    Some(Ok(outcomes
+        .chunks_exact(prepared.len())
+        .map(|o| GenomeEval {
+            outcomes: o.to_vec(),
+            fitness: mean_fitness(spec.fitness.kind, o),
+        })
+        .collect()))
 }
 
 /// The MLP over [`LANES`] epochs: same arithmetic per lane as
@@ -1876,107 +1792,6 @@ mod tests {
         };
         assert_pooled_bitwise(esn.clone(), 5, 21);
         assert_pooled_bitwise(esn, 3, 7);
-    }
-
-    #[test]
-    fn esn_batch_run_from_several_threads_plays_every_task_once_bitwise() {
-        let exp = Experiment::new(ExperimentSpec::default(), 11).unwrap();
-        let spec = exp.spec();
-        let descs = epochs(spec, 11, "pooled-test", 0, 16);
-        let prepared = PreparedEpoch::all(spec, &descs).unwrap();
-        let gs = genomes(&spec.controller, 12, 0.5);
-        assert_batch_bitwise(&exp, &prepared, &gs, |isa| {
-            let batch = EsnBatch::new(spec, exp.context(), exp.lane_context(), &prepared, &gs, isa)
-                .expect("an ESN experiment")
-                .unwrap();
-            assert_eq!(batch.tasks(), 12 * 16);
-            // Three runners started together share the 192 tasks.
-            let start = std::sync::Barrier::new(3);
-            let parts: Vec<Vec<(usize, EpochOutcome)>> = std::thread::scope(|s| {
-                let runners: Vec<_> = (0..3)
-                    .map(|_| {
-                        s.spawn(|| {
-                            start.wait();
-                            batch.run()
-                        })
-                    })
-                    .collect();
-                runners.into_iter().map(|r| r.join().unwrap()).collect()
-            });
-            let mut played: Vec<usize> = parts.iter().flatten().map(|&(t, _)| t).collect();
-            played.sort_unstable();
-            assert_eq!(played, (0..batch.tasks()).collect::<Vec<_>>());
-            // The queue is empty now: another run plays nothing.
-            assert!(batch.run().is_empty());
-            batch.finish(parts)
-        });
-    }
-
-    #[test]
-    fn evaluate_parallel_is_evaluate_prepared_on_pools_of_any_size() {
-        use crate::eval::{evaluate_parallel, evaluate_prepared, EvalError};
-        for (controller, scale) in [
-            (ControllerSpec::Esn(EsnSpec::default()), 0.5),
-            (ControllerSpec::Mlp(MlpSpec::default()), 1.0),
-            (ControllerSpec::Neat(NeatSpec::default()), 1.0),
-        ] {
-            let spec = ExperimentSpec {
-                controller,
-                ..ExperimentSpec::default()
-            };
-            let exp = Experiment::new(spec, 5).unwrap();
-            let spec = exp.spec();
-            let prepared = PreparedEpoch::all(spec, &epochs(spec, 5, "par-test", 0, 16)).unwrap();
-            let mut gs = genomes(&spec.controller, 10, scale);
-            let want = evaluate_prepared(&exp, &prepared, &gs).unwrap();
-            let ends: std::collections::BTreeSet<Option<u32>> = want
-                .iter()
-                .flat_map(|w| &w.outcomes)
-                .map(|o| o.collided_at)
-                .collect();
-            assert!(
-                ends.len() > 2,
-                "robots must freeze at different steps: {ends:?}"
-            );
-            for threads in [1, 2, 3] {
-                let pool = rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
-                    .build()
-                    .unwrap();
-                let got = pool.install(|| evaluate_parallel(&exp, &prepared, &gs).unwrap());
-                assert_eq!(got.len(), want.len());
-                for (g, (a, b)) in got.iter().zip(&want).enumerate() {
-                    let what = format!("{:?}, {threads} threads, genome {g}", spec.controller);
-                    assert_eq!(a.fitness.to_bits(), b.fitness.to_bits(), "{what}");
-                    assert_eq!(
-                        format!("{:?}", a.outcomes),
-                        format!("{:?}", b.outcomes),
-                        "{what}"
-                    );
-                }
-                assert!(pool
-                    .install(|| evaluate_parallel(&exp, &prepared, &[]))
-                    .unwrap()
-                    .is_empty());
-                let none = pool.install(|| evaluate_parallel(&exp, &[], &gs));
-                assert_eq!(none, Err(EvalError::NoEpochs));
-            }
-            // A bad genome is named by its index in the whole batch.
-            gs[7] = match &gs[7] {
-                Genome::Dense(v) => Genome::Dense(v[..3].to_vec()),
-                Genome::Neat(_) => Genome::Dense(vec![0.0; 3]),
-            };
-            let want = evaluate_prepared(&exp, &prepared, &gs).unwrap_err();
-            assert!(matches!(want, EvalError::Genome { index: 7, .. }), "{want}");
-            for threads in [2, 3] {
-                let pool = rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
-                    .build()
-                    .unwrap();
-                let got = pool.install(|| evaluate_parallel(&exp, &prepared, &gs).unwrap_err());
-                assert_eq!(got, want, "{threads} threads");
-            }
-        }
     }
 
     #[test]

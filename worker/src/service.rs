@@ -4,9 +4,10 @@
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
-use common::GenomeEval;
+use common::{Experiment, GenomeEval};
 use proto::convert::{check_peer, EvalRequest, ExperimentRef, Limits, WorkerInfo};
 use proto::wire;
+use rayon::prelude::*;
 use tonic::{Request, Response, Status};
 
 use crate::cache::{ExperimentCache, PreparedCache};
@@ -70,6 +71,37 @@ impl EvaluatorService {
     }
 }
 
+/// Evaluate `genomes` of a batch in parallel on the current rayon pool,
+/// results in genome order, on epochs prepared once (for every batch of
+/// the generation: see [`PreparedCache`]); a genome's result depends only
+/// on itself.
+fn evaluate_parallel(
+    exp: &Experiment,
+    prepared: &[common::PreparedEpoch],
+    genomes: &[common::Genome],
+) -> Result<Vec<GenomeEval>, common::EvalError> {
+    let chunk = common::eval::parallel_chunk(genomes.len(), rayon::current_num_threads());
+    let per_genome: Vec<Result<Vec<GenomeEval>, common::EvalError>> = genomes
+        .par_chunks(chunk)
+        .with_max_len(1)
+        .enumerate()
+        .map(|(c, gs)| {
+            common::eval::evaluate_prepared(exp, prepared, gs).map_err(|e| match e {
+                common::EvalError::Genome { index, source } => common::EvalError::Genome {
+                    index: c * chunk + index,
+                    source,
+                },
+                other => other,
+            })
+        })
+        .collect();
+    let mut out = Vec::with_capacity(genomes.len());
+    for r in per_genome {
+        out.extend(r?);
+    }
+    Ok(out)
+}
+
 /// Everything a request needs, done on the CPU pool.
 fn handle(inner: &Inner, req: wire::EvaluateRequest) -> Result<Vec<GenomeEval>, Status> {
     let limits: &Limits = &inner.info.limits;
@@ -103,7 +135,7 @@ fn handle(inner: &Inner, req: wire::EvaluateRequest) -> Result<Vec<GenomeEval>, 
             .get_or_prepare(req.experiment.hash(), &exp, &req.epochs)
     };
     prepared
-        .and_then(|p| common::eval::evaluate_parallel(&exp, &p, &req.genomes))
+        .and_then(|p| evaluate_parallel(&exp, &p, &req.genomes))
         .map_err(|e| {
             let field = match &e {
                 common::EvalError::Genome { index, .. } => format!("genomes[{index}]"),

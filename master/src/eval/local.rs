@@ -3,6 +3,7 @@
 use std::time::{Duration, Instant};
 
 use common::GenomeEval;
+use rayon::prelude::*;
 
 use super::{EvalError, EvalJob, Evaluator, WorkerStats};
 
@@ -53,9 +54,9 @@ impl LocalPool {
     }
 }
 
-/// Evaluate `job` on the current rayon pool
-/// ([`common::eval::evaluate_parallel`]), results in genome order (the
-/// epochs are prepared once for the whole job).
+/// Evaluate `job` on the current rayon pool, a few genomes per task
+/// ([`common::eval::parallel_chunk`]), results in genome order (the epochs
+/// are prepared once for the whole job).
 pub(crate) fn evaluate_in_pool(job: &EvalJob) -> Result<Vec<GenomeEval>, EvalError> {
     let exp = &*job.experiment;
     if job.epochs.is_empty() {
@@ -63,11 +64,27 @@ pub(crate) fn evaluate_in_pool(job: &EvalJob) -> Result<Vec<GenomeEval>, EvalErr
     }
     let prepared =
         common::PreparedEpoch::all(exp.spec(), &job.epochs).map_err(common::EvalError::from)?;
-    Ok(common::eval::evaluate_parallel(
-        exp,
-        &prepared,
-        &job.genomes,
-    )?)
+    let chunk = common::eval::parallel_chunk(job.genomes.len(), rayon::current_num_threads());
+    let per_genome: Vec<Result<Vec<GenomeEval>, common::EvalError>> = job
+        .genomes
+        .par_chunks(chunk)
+        .with_max_len(1)
+        .enumerate()
+        .map(|(c, gs)| {
+            common::eval::evaluate_prepared(exp, &prepared, gs).map_err(|e| match e {
+                common::EvalError::Genome { index, source } => common::EvalError::Genome {
+                    index: c * chunk + index,
+                    source,
+                },
+                other => other,
+            })
+        })
+        .collect();
+    let mut out = Vec::with_capacity(job.genomes.len());
+    for r in per_genome {
+        out.extend(r?);
+    }
+    Ok(out)
 }
 
 impl Evaluator for LocalPool {
