@@ -293,7 +293,7 @@ fn bench_neat_batch(c: &mut Criterion) {
     let genomes: Vec<Genome> = (0..16).map(still_neat).collect();
     let mut group = c.benchmark_group("neat_batch_16_still");
     group.throughput(criterion::Throughput::Elements(
-        16 * k as u64 * u64::from(spec.epoch.steps),
+        (genomes.len() * k) as u64 * u64::from(spec.epoch.steps),
     ));
     group.bench_function("two_networks_at_a_time", |b| {
         b.iter(|| black_box(evaluate_prepared(&exp, &prepared, &genomes).expect("valid batch")))

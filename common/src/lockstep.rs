@@ -1927,18 +1927,22 @@ mod tests {
             .err()
             .expect("a NaN weight is refused");
         assert_eq!(format!("{err:?}"), format!("{:?}", (2, want)));
-        let dense = [Genome::Dense(vec![0.0; 3])];
-        let (index, _) = evaluate_neat_batch(
+        // A genome of the wrong kind: `build`'s error for it, with its index.
+        let dense = Genome::Dense(vec![0.0; 3]);
+        let err = evaluate_neat_batch(
             spec,
             exp.context(),
             exp.lane_context(),
             &prepared,
-            &dense,
+            &[gs[0].clone(), dense.clone()],
             Isa::detect(),
         )
         .expect("a NEAT experiment")
         .unwrap_err();
-        assert_eq!(index, 0);
+        let want = build(&spec.controller, exp.context(), &dense)
+            .err()
+            .expect("a dense genome is refused");
+        assert_eq!(format!("{err:?}"), format!("{:?}", (1, want)));
         // No epochs, or not NEAT: not this path.
         assert!(evaluate_neat_batch(
             spec,
