@@ -441,14 +441,20 @@ impl<'a> EsnState<'a> {
                     axpy_rows(&mut acc, v, xs);
                 }
             }
-            // All eight `tanh`s first (independent chains the CPU overlaps),
-            // then the stores; an unused slot's value is dropped.
-            let y: [Lanes; ROWS] = std::array::from_fn(|r| tanh_lanes(&acc[r]));
-            for (&row, y) in g.rows.iter().zip(&y) {
+            // The sums first (an unused slot's sum is dropped), then the
+            // `tanh`s below.
+            for (&row, a) in g.rows.iter().zip(&acc) {
                 if let Some(out) = self.next.get_mut(row as usize) {
-                    *out = Aligned(*y);
+                    *out = Aligned(*a);
                 }
             }
+        }
+        // `tanh` row by row in a pass of its own: evaluated beside the
+        // eight sums, its constants and chains outgrew AVX2's sixteen
+        // registers and spilled to the stack; rows are independent, so the
+        // CPU still overlaps them.
+        for v in &mut self.next[..t.n] {
+            v.0 = tanh_lanes(&v.0);
         }
         std::mem::swap(&mut self.x, &mut self.next);
     }
