@@ -66,14 +66,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 /// `name version` of each locked package among the simulation's
 /// value-shaping dependencies, in lock order.
 fn value_crates(lock: &str) -> Vec<String> {
-    const CRATES: &[&str] = &[
-        "libm",
-        "rand",
-        "rand_core",
-        "rand_chacha",
-        "rand_distr",
-        "nalgebra",
-    ];
+    const CRATES: &[&str] = &["libm", "rand", "rand_core", "rand_chacha", "nalgebra"];
     let mut out = Vec::new();
     let mut name: Option<&str> = None;
     for line in lock.lines() {

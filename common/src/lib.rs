@@ -43,6 +43,7 @@ pub mod math;
 pub mod maze;
 pub mod neat_net;
 pub mod noise;
+pub mod normal;
 pub mod oracle;
 pub mod robot;
 pub mod seeds;

@@ -13,6 +13,9 @@
 //! and AVX2 variants switched off). `sqrt`, `floor`, `min`, `max` and `powi`
 //! with small exponents are exact or compiled in line, and need no wrapper.
 //!
+//! The normal sampler ([`crate::normal`]) and the ESN's spectral radius
+//! (`libm::hypot`) call `libm` directly.
+//!
 //! Drawing and reports may use the standard library: they shape no result.
 
 /// `(sin x, cos x)`: bitwise `libm::sincos(x)` (tested), with the

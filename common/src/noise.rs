@@ -11,13 +11,14 @@
 //!    converted to rad), each by [`crate::seeds::uniform`];
 //! 2. for each step `t = 1..=T`: the left then the right motor multiplier
 //!    `1 + σ_m z`, then sensor noises `σ_s z` for rays 0 to 7, where each `z`
-//!    is a standard normal drawn with `rand_distr::StandardNormal` (ziggurat).
+//!    is a standard normal drawn with [`crate::normal::StandardNormal`]
+//!    (`rand_distr`'s ziggurat on `libm`).
 //!
 //! Zero standard deviations still consume their draws, so changing a noise
 //! level never shifts the other channels.
 
+use crate::normal::StandardNormal;
 use rand::Rng;
-use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use crate::controller::N_SENSORS;

@@ -282,7 +282,9 @@ fn is_acyclic(n: usize, entries: &[(u32, u32, f64)]) -> bool {
 }
 
 /// Largest eigenvalue modulus of the sparse `n x n` matrix, by the real
-/// Schur form (complex pairs included).
+/// Schur form (complex pairs included). The modulus is `libm::hypot`, not
+/// `Complex::norm` (the C library's `hypot`, whose result differs between C
+/// libraries and glibc versions): every `W` weight is scaled by it.
 fn spectral_radius(n: usize, entries: &[(u32, u32, f64)]) -> Result<f64, ControllerError> {
     if entries.is_empty() {
         return Ok(0.0);
@@ -296,7 +298,7 @@ fn spectral_radius(n: usize, entries: &[(u32, u32, f64)]) -> Result<f64, Control
     Ok(schur
         .complex_eigenvalues()
         .iter()
-        .map(|z| z.norm())
+        .map(|z| libm::hypot(z.re, z.im))
         .fold(0.0, f64::max))
 }
 

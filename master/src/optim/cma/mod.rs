@@ -49,10 +49,10 @@ use std::collections::VecDeque;
 
 use common::lockstep::Isa;
 use common::math;
+use common::normal::StandardNormal;
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 pub use options::{default_population_size, CmaOptions, CovarianceMode};
