@@ -10,11 +10,15 @@
 //! Here every element is `β c_ij + Σ_k a_ik b_kj`, `β c_ij` first and the
 //! products added in `k` order, each `*` and `+` rounded separately (Rust
 //! never fuses them), or `Σ_k` from `+0` when `β = 0` (then `C`'s old
-//! values are ignored, NaN included, as BLAS does). The innermost loop runs
-//! down a column (contiguous in nalgebra's column-major storage), which the
-//! compiler vectorises without changing any element's arithmetic; it is
-//! compiled for AVX-512F, AVX2 and the baseline and picked at run time, like
-//! the simulation's lanes, with the same results on all three (tested).
+//! values are ignored, NaN included, as BLAS does). `C` is computed in
+//! tiles of 8 rows by 4 columns kept in registers over the whole `k` loop:
+//! per product step, 8 contiguous elements of a column of `A` (nalgebra's
+//! storage is column-major) times 4 broadcast elements of `B`, which the
+//! compiler vectorises without changing any element's arithmetic (each
+//! element still adds its own products one by one in `k` order; tested
+//! bitwise against that sum written out). It is compiled for AVX-512F, AVX2
+//! and the baseline and picked at run time, like the simulation's lanes,
+//! with the same results on all three (tested).
 
 use common::lockstep::Isa;
 use nalgebra::DMatrix;
@@ -59,19 +63,24 @@ pub fn gemm(
     );
     #[inline(always)]
     fn body((m, n, k): (usize, usize, usize), beta: f64, c: &mut [f64], ldc: usize, a: Cm, b: Cm) {
-        for j in 0..n {
-            let cj = &mut c[j * ldc..j * ldc + m];
-            if beta == 0.0 {
-                cj.fill(0.0);
-            } else {
-                cj.iter_mut().for_each(|v| *v *= beta);
+        // Tiles of `MR × NR` elements of `C` held in registers over the
+        // whole `k` loop (one load and store of `C` per tile instead of one
+        // per product); each element's sum is the same sequence either way.
+        let (mt, nt) = (m - m % MR, n - n % NR);
+        for j0 in (0..nt).step_by(NR) {
+            for i0 in (0..mt).step_by(MR) {
+                tile::<MR, NR>((i0, j0, k), beta, c, ldc, a, b);
             }
-            let bj = &b.data[j * b.ld..j * b.ld + k];
-            for (p, &bpj) in bj.iter().enumerate() {
-                let ap = &a.data[p * a.ld..p * a.ld + m];
-                for (ci, &ai) in cj.iter_mut().zip(ap) {
-                    *ci += ai * bpj;
-                }
+            for i0 in mt..m {
+                tile::<1, NR>((i0, j0, k), beta, c, ldc, a, b);
+            }
+        }
+        for j0 in nt..n {
+            for i0 in (0..mt).step_by(MR) {
+                tile::<MR, 1>((i0, j0, k), beta, c, ldc, a, b);
+            }
+            for i0 in mt..m {
+                tile::<1, 1>((i0, j0, k), beta, c, ldc, a, b);
             }
         }
     }
@@ -84,6 +93,47 @@ pub fn gemm(
         a: Cm,
         b: Cm,
     ) -> ())
+}
+
+/// Rows of a register tile (two AVX2 registers of `f64`, one AVX-512).
+const MR: usize = 8;
+/// Columns of a register tile.
+const NR: usize = 4;
+
+/// `C[i0.., j0..]` (an `R × N` block) `← β C + A[i0.., ..k] B[..k, j0..]`,
+/// each element `β c` (or `+0` when `β = 0`) plus its products in `k`
+/// order, the block in registers throughout. The caller keeps the block
+/// inside the shapes `gemm` checked.
+#[inline(always)]
+fn tile<const R: usize, const N: usize>(
+    (i0, j0, k): (usize, usize, usize),
+    beta: f64,
+    c: &mut [f64],
+    ldc: usize,
+    a: Cm<'_>,
+    b: Cm<'_>,
+) {
+    let mut acc = [[0.0f64; R]; N];
+    if beta != 0.0 {
+        for (jj, col) in acc.iter_mut().enumerate() {
+            let cj = &c[i0 + (j0 + jj) * ldc..][..R];
+            for (v, &old) in col.iter_mut().zip(cj) {
+                *v = old * beta;
+            }
+        }
+    }
+    for p in 0..k {
+        let ap: &[f64; R] = a.data[i0 + p * a.ld..][..R].try_into().expect("R rows");
+        for (jj, col) in acc.iter_mut().enumerate() {
+            let bpj = b.data[p + (j0 + jj) * b.ld];
+            for (v, &ai) in col.iter_mut().zip(ap) {
+                *v += ai * bpj;
+            }
+        }
+    }
+    for (jj, col) in acc.iter().enumerate() {
+        c[i0 + (j0 + jj) * ldc..][..R].copy_from_slice(col);
+    }
 }
 
 /// `C ← β C + A B` on whole matrices.
@@ -138,6 +188,52 @@ mod tests {
                                 .all(|(x, y)| x.to_bits() == y.to_bits()),
                             "{isa:?} differs from the baseline"
                         ),
+                    }
+                }
+            }
+        }
+    }
+
+    /// Element `(i, j)` as the module documents it, written out.
+    fn documented(
+        beta: f64,
+        c: f64,
+        a: &DMatrix<f64>,
+        b: &DMatrix<f64>,
+        i: usize,
+        j: usize,
+    ) -> f64 {
+        let mut v = if beta == 0.0 { 0.0 } else { c * beta };
+        for p in 0..a.ncols() {
+            v += a[(i, p)] * b[(p, j)];
+        }
+        v
+    }
+
+    #[test]
+    fn gemm_is_bitwise_the_documented_sum_on_tiles_and_edges() {
+        // Shapes with full tiles, partial ones in rows and columns, and
+        // fewer rows or columns than a tile; C starts with a NaN, which
+        // `β = 0` must ignore.
+        let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(6);
+        for &(m, n, k) in &[(200, 19, 200), (16, 8, 3), (9, 5, 7), (3, 2, 4), (8, 4, 1)] {
+            let a = random(&mut r, m, k);
+            let b = random(&mut r, k, n);
+            let mut c0 = random(&mut r, m, n);
+            c0[(m - 1, n - 1)] = f64::NAN;
+            for beta in [0.0, 0.7] {
+                for isa in Isa::available() {
+                    let mut c = c0.clone();
+                    gemm_mat(isa, beta, &mut c, &a, &b);
+                    for j in 0..n {
+                        for i in 0..m {
+                            let want = documented(beta, c0[(i, j)], &a, &b, i, j);
+                            assert_eq!(
+                                c[(i, j)].to_bits(),
+                                want.to_bits(),
+                                "{isa:?} {m}x{n}x{k} beta {beta}: element ({i}, {j})"
+                            );
+                        }
                     }
                 }
             }
