@@ -16,6 +16,13 @@
 #
 # Knobs (environment, or a `.env` file beside this one): TOLMAN_PRESET,
 # TOLMAN_BUDGET, TOLMAN_RUNS, TOLMAN_SEED, TOLMAN_TOKEN_FILE.
+#
+# Replicas on one machine share its cores: each worker sizes its pool from
+# the CPUs it may use (a cgroup quota counts), so give the worker service a
+# limit (`cpus: <cores / replicas>` under `worker`); with none, every
+# replica starts one thread per core of the machine, and cheap evaluations
+# lose up to half their throughput to oversubscription (README, "The
+# cluster").
 
 services:
   worker:
