@@ -66,22 +66,12 @@ pub fn gemm(
         // Tiles of `MR × NR` elements of `C` held in registers over the
         // whole `k` loop (one load and store of `C` per tile instead of one
         // per product); each element's sum is the same sequence either way.
-        let (mt, nt) = (m - m % MR, n - n % NR);
+        let nt = n - n % NR;
         for j0 in (0..nt).step_by(NR) {
-            for i0 in (0..mt).step_by(MR) {
-                tile::<MR, NR>((i0, j0, k), beta, c, ldc, a, b);
-            }
-            for i0 in mt..m {
-                tile::<1, NR>((i0, j0, k), beta, c, ldc, a, b);
-            }
+            panel::<NR>((m, k), j0, beta, c, ldc, a, b);
         }
         for j0 in nt..n {
-            for i0 in (0..mt).step_by(MR) {
-                tile::<MR, 1>((i0, j0, k), beta, c, ldc, a, b);
-            }
-            for i0 in mt..m {
-                tile::<1, 1>((i0, j0, k), beta, c, ldc, a, b);
-            }
+            panel::<1>((m, k), j0, beta, c, ldc, a, b);
         }
     }
     let d = (m, n, k);
@@ -99,6 +89,27 @@ pub fn gemm(
 const MR: usize = 8;
 /// Columns of a register tile.
 const NR: usize = 4;
+
+/// Columns `j0..j0 + N` of `C`, all `m` rows: [`MR`]-row tiles, then the
+/// remaining rows one at a time.
+#[inline(always)]
+fn panel<const N: usize>(
+    (m, k): (usize, usize),
+    j0: usize,
+    beta: f64,
+    c: &mut [f64],
+    ldc: usize,
+    a: Cm<'_>,
+    b: Cm<'_>,
+) {
+    let mt = m - m % MR;
+    for i0 in (0..mt).step_by(MR) {
+        tile::<MR, N>((i0, j0, k), beta, c, ldc, a, b);
+    }
+    for i0 in mt..m {
+        tile::<1, N>((i0, j0, k), beta, c, ldc, a, b);
+    }
+}
 
 /// `C[i0.., j0..]` (an `R × N` block) `← β C + A[i0.., ..k] B[..k, j0..]`,
 /// each element `β c` (or `+0` when `β = 0`) plus its products in `k`
