@@ -9,6 +9,7 @@
 //! (the ESN reservoir and NEAT's hidden nodes run on the real sensor
 //! readings). The oracle's epoch is the reference for a moving robot.
 //! Batches: ESN genomes sharing the lanes, NEAT networks two at a time.
+//! `prepare`: building a job's epochs (mazes, wall grids, noise tables).
 
 use std::hint::black_box;
 
@@ -17,6 +18,8 @@ use common::controller::mlp::MlpSpec;
 use common::controller::neat::{random_desc, NeatSpec};
 use common::controller::{build, Controller, ControllerSpec};
 use common::epoch::{epochs, run_epoch, PreparedEpoch};
+use common::maze::Maze;
+use common::noise::EpochNoise;
 use common::oracle::Oracle;
 use common::{Experiment, ExperimentSpec, Genome};
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -304,8 +307,38 @@ fn bench_neat_batch(c: &mut Criterion) {
     group.finish();
 }
 
+/// Preparing a job's `K = 16` epochs (what every batch does once before it
+/// simulates anything), and its parts for one epoch: the maze with its wall
+/// grid, and the noise table.
+fn bench_prepare(c: &mut Criterion) {
+    let spec = ExperimentSpec::default();
+    let k = spec.epoch.epochs as usize;
+    let descs = epochs(&spec, SEED, "bench-prepare", 0, k);
+    let mut group = c.benchmark_group("prepare");
+    group.bench_function("epochs_16", |b| {
+        b.iter(|| black_box(PreparedEpoch::all(&spec, &descs).expect("drawn epochs are valid")))
+    });
+    let margin = spec.robot.radius
+        + spec
+            .sensors
+            .range
+            .max(2.0 * spec.robot.v_max * spec.robot.dt);
+    group.bench_function("maze_and_grid", |b| {
+        b.iter(|| {
+            let mut maze = Maze::new(&spec.maze, descs[0].d, descs[0].d_prime);
+            maze.build_grid(margin);
+            black_box(maze)
+        })
+    });
+    group.bench_function("noise_table", |b| {
+        b.iter(|| black_box(EpochNoise::new(&spec, descs[0].seed)))
+    });
+    group.finish();
+}
+
 criterion_group!(
     benches,
+    bench_prepare,
     bench_neat_batch,
     bench_esn_batch,
     bench_epochs,

@@ -11,14 +11,13 @@
 //!    converted to rad), each by [`crate::seeds::uniform`];
 //! 2. for each step `t = 1..=T`: the left then the right motor multiplier
 //!    `1 + σ_m z`, then sensor noises `σ_s z` for rays 0 to 7, where each `z`
-//!    is a standard normal drawn with [`crate::normal::StandardNormal`]
+//!    is a standard normal drawn with [`crate::normal::standard_normal`]
 //!    (`rand_distr`'s ziggurat on `libm`).
 //!
 //! Zero standard deviations still consume their draws, so changing a noise
 //! level never shifts the other channels.
 
-use crate::normal::StandardNormal;
-use rand::Rng;
+use crate::normal::standard_normal;
 use serde::{Deserialize, Serialize};
 
 use crate::controller::N_SENSORS;
@@ -54,13 +53,12 @@ impl EpochNoise {
         let mut motor = Vec::with_capacity(steps);
         let mut sensor = Vec::with_capacity(steps);
         for _ in 0..steps {
-            let l: f64 = rng.sample(StandardNormal);
-            let r: f64 = rng.sample(StandardNormal);
+            let l = standard_normal(&mut rng);
+            let r = standard_normal(&mut rng);
             motor.push([1.0 + sm * l, 1.0 + sm * r]);
             let mut s = [0.0; N_SENSORS];
             for v in &mut s {
-                let z: f64 = rng.sample(StandardNormal);
-                *v = ss * z;
+                *v = ss * standard_normal(&mut rng);
             }
             sensor.push(s);
         }

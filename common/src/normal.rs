@@ -36,24 +36,46 @@ impl Distribution<f64> for StandardNormal {
 
 /// One standard normal draw: `rand_distr` 0.5.1's `ziggurat(rng, true,
 /// ZIG_NORM_X, ZIG_NORM_F, pdf, zero_case)` with `libm`'s `exp` and `log`.
-#[inline]
+///
+/// The first layer test (taken by about 99% of draws) is always inlined
+/// into the caller; everything after it is one cold call, so that the
+/// callers' loops do not depend on the compiler's inlining heuristics.
+#[inline(always)]
 pub fn standard_normal<R: Rng + ?Sized>(rng: &mut R) -> f64 {
+    let (i, u, x) = layer(rng.next_u64());
+    if x.abs() < ZIG_NORM_X[i + 1] {
+        return x;
+    }
+    rejected(rng, i, u, x)
+}
+
+/// One random word's layer `i`, `u` and candidate `x = u X[i]`: the low 8
+/// bits pick the layer; the top 52 make `u` in [-1, 1) (a float in [2, 4)
+/// minus 3), as in `rand_distr`.
+#[inline(always)]
+fn layer(bits: u64) -> (usize, f64, f64) {
+    let i = bits as usize & 0xff;
+    let u = f64::from_bits((bits >> 12) | (1024u64 << 52)) - 3.0;
+    (i, u, u * ZIG_NORM_X[i])
+}
+
+/// The rest of [`standard_normal`]'s loop after draw `(i, u, x)` failed
+/// its layer test: the tail or the wedge, then fresh draws, in
+/// `rand_distr`'s order.
+#[cold]
+#[inline(never)]
+fn rejected<R: Rng + ?Sized>(rng: &mut R, mut i: usize, mut u: f64, mut x: f64) -> f64 {
     loop {
-        // The low 8 bits pick the layer; the top 52 make `u` in [-1, 1)
-        // (a float in [2, 4) minus 3), as in `rand_distr`.
-        let bits = rng.next_u64();
-        let i = bits as usize & 0xff;
-        let u = f64::from_bits((bits >> 12) | (1024u64 << 52)) - 3.0;
-        let x = u * ZIG_NORM_X[i];
-        if x.abs() < ZIG_NORM_X[i + 1] {
-            return x;
-        }
         if i == 0 {
             return tail(rng, u);
         }
         // The wedge: accept if f1 + U (f0 - f1) < pdf(x).
         let f = ZIG_NORM_F[i + 1] + (ZIG_NORM_F[i] - ZIG_NORM_F[i + 1]) * rng.random::<f64>();
         if f < libm::exp(-x * x / 2.0) {
+            return x;
+        }
+        (i, u, x) = layer(rng.next_u64());
+        if x.abs() < ZIG_NORM_X[i + 1] {
             return x;
         }
     }

@@ -115,6 +115,9 @@ impl PreparedCache {
         exp: &Experiment,
         epochs: &[common::EpochDesc],
     ) -> Result<Arc<Vec<common::PreparedEpoch>>, common::EvalError> {
+        // Serial on purpose (the in-process pool prepares in parallel): a
+        // rayon join inside `get_or_init` below could steal another
+        // request's task on this thread, which would wait on the same cell.
         let prepare =
             || common::PreparedEpoch::all(exp.spec(), epochs).map_err(common::EvalError::from);
         let cell = {

@@ -55,15 +55,26 @@ impl LocalPool {
 }
 
 /// Evaluate `job` on the current rayon pool, a few genomes per task
-/// ([`common::eval::parallel_chunk`]), results in genome order (the epochs
-/// are prepared once for the whole job).
+/// ([`common::eval::parallel_chunk`]), results in genome order. The epochs
+/// are prepared once for the whole job, in parallel (each is a function of
+/// its description alone, so this changes nothing but the time; an invalid
+/// epoch is reported as [`common::PreparedEpoch::all`] would, the first
+/// one).
 pub(crate) fn evaluate_in_pool(job: &EvalJob) -> Result<Vec<GenomeEval>, EvalError> {
     let exp = &*job.experiment;
     if job.epochs.is_empty() {
         return Err(common::EvalError::NoEpochs.into());
     }
-    let prepared =
-        common::PreparedEpoch::all(exp.spec(), &job.epochs).map_err(common::EvalError::from)?;
+    let each: Vec<_> = job
+        .epochs
+        .par_iter()
+        .enumerate()
+        .map(|(i, d)| common::PreparedEpoch::new(exp.spec(), d, i))
+        .collect();
+    let prepared = each
+        .into_iter()
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(common::EvalError::from)?;
     let chunk = common::eval::parallel_chunk(job.genomes.len(), rayon::current_num_threads());
     let per_genome: Vec<Result<Vec<GenomeEval>, common::EvalError>> = job
         .genomes
@@ -110,5 +121,70 @@ impl Evaluator for LocalPool {
 
     fn describe(&self) -> String {
         format!("in-process, {} threads", self.threads)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use common::epoch::epochs;
+    use common::{evaluate_batch, EpochDesc, Experiment, ExperimentSpec, Genome};
+
+    use super::*;
+
+    fn job(bad: &[(usize, f64)]) -> EvalJob {
+        let mut spec = ExperimentSpec::default();
+        spec.epoch.steps = 40;
+        let exp = Experiment::new(spec, 3).expect("valid experiment");
+        let mut descs = epochs(exp.spec(), 3, "t", 0, 16);
+        for &(i, d) in bad {
+            descs[i].d = d;
+        }
+        let n = exp.spec().controller.genome_len().expect("dense genome");
+        let genomes = (0..5)
+            .map(|g| {
+                Genome::Dense(
+                    (0..n)
+                        .map(|i| ((i * 7 + g * 3) % 11) as f64 * 0.1 - 0.5)
+                        .collect(),
+                )
+            })
+            .collect();
+        EvalJob {
+            experiment: Arc::new(exp),
+            epochs: Arc::<[EpochDesc]>::from(descs),
+            genomes,
+            generation: 0,
+        }
+    }
+
+    #[test]
+    fn parallel_preparation_gives_the_serial_results() {
+        let job = job(&[]);
+        let want = evaluate_batch(&job.experiment, &job.epochs, &job.genomes).expect("serial");
+        for threads in [1, 2, 3] {
+            let got = LocalPool::new(Some(threads))
+                .expect("pool")
+                .evaluate(&job)
+                .expect("pool evaluation");
+            assert_eq!(got, want, "{threads} threads");
+        }
+    }
+
+    #[test]
+    fn the_first_invalid_epoch_is_the_one_reported() {
+        let job = job(&[(11, -1.0), (3, f64::NAN), (14, 0.0)]);
+        let serial = evaluate_batch(&job.experiment, &job.epochs, &job.genomes)
+            .expect_err("invalid epochs")
+            .to_string();
+        assert!(serial.contains("epoch 3"), "{serial}");
+        for _ in 0..20 {
+            let got = LocalPool::new(Some(2))
+                .expect("pool")
+                .evaluate(&job)
+                .expect_err("invalid epochs");
+            assert_eq!(got.to_string(), serial);
+        }
     }
 }
