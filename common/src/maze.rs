@@ -380,34 +380,27 @@ impl WallGrid {
             return Self::default();
         }
         let n = (((x1 - x0) / cell).ceil() as usize).clamp(1, 1 << 20);
-        // Every vector is sized before it is filled (a grid is built for
-        // each epoch of every batch: growing them was most of the
-        // preparation's allocation work).
-        let spans = |c: usize| {
+        let mut cells = Vec::with_capacity(n);
+        let mut idx = Vec::new();
+        for c in 0..n {
             let cx0 = x0 + c as f64 * cell - margin;
             let cx1 = x0 + (c + 1) as f64 * cell + margin;
-            move |b: &&Rect| b.x1 >= cx0 && b.x0 <= cx1
-        };
-        let listed: usize = (0..n).map(|c| boxes.iter().filter(spans(c)).count()).sum();
-        let mut cells = Vec::with_capacity(n);
-        let mut idx = Vec::with_capacity(listed);
-        for c in 0..n {
             let start = idx.len() as u32;
-            let within = spans(c);
             for (i, b) in boxes.iter().enumerate() {
-                if within(&b) {
+                if b.x1 >= cx0 && b.x0 <= cx1 {
                     idx.push(i as u16);
                 }
             }
             cells.push((start, idx.len() as u32));
         }
-        let lists = listed + walls.len();
-        let (mut axis_h, mut axis_v) = (Vec::with_capacity(lists), Vec::with_capacity(lists));
-        let mut axis: Vec<AxisRange> = Vec::with_capacity(n + 1);
-        axis.extend(cells.iter().map(|&(s, e)| {
-            let list = idx[s as usize..e as usize].iter().map(|&i| usize::from(i));
-            split_axis(walls, boxes, list, &mut axis_h, &mut axis_v)
-        }));
+        let (mut axis_h, mut axis_v) = (Vec::new(), Vec::new());
+        let mut axis: Vec<AxisRange> = cells
+            .iter()
+            .map(|&(s, e)| {
+                let list = idx[s as usize..e as usize].iter().map(|&i| usize::from(i));
+                split_axis(walls, boxes, list, &mut axis_h, &mut axis_v)
+            })
+            .collect();
         axis.push(split_axis(
             walls,
             boxes,
@@ -415,18 +408,14 @@ impl WallGrid {
             &mut axis_h,
             &mut axis_v,
         ));
-        let n_chunks = cells
+        let mut chunks = Vec::new();
+        let mut chunk_ranges: Vec<(u32, u32)> = cells
             .iter()
-            .map(|&(s, e)| (e - s) as usize)
-            .chain([boxes.len()])
-            .map(|len| len.div_ceil(BoxChunk::N))
-            .sum();
-        let mut chunks = Vec::with_capacity(n_chunks);
-        let mut chunk_ranges: Vec<(u32, u32)> = Vec::with_capacity(n + 1);
-        chunk_ranges.extend(cells.iter().map(|&(s, e)| {
-            let list = idx[s as usize..e as usize].iter().map(|&i| usize::from(i));
-            chunk_boxes(boxes, list, &mut chunks)
-        }));
+            .map(|&(s, e)| {
+                let list = idx[s as usize..e as usize].iter().map(|&i| usize::from(i));
+                chunk_boxes(boxes, list, &mut chunks)
+            })
+            .collect();
         chunk_ranges.push(chunk_boxes(boxes, 0..boxes.len(), &mut chunks));
         Self {
             x0,
