@@ -18,7 +18,6 @@ use common::controller::mlp::MlpSpec;
 use common::controller::neat::{random_desc, NeatSpec};
 use common::controller::{build, Controller, ControllerSpec};
 use common::epoch::{epochs, run_epoch, PreparedEpoch};
-use common::maze::Maze;
 use common::noise::EpochNoise;
 use common::oracle::Oracle;
 use common::{Experiment, ExperimentSpec, Genome};
@@ -318,17 +317,8 @@ fn bench_prepare(c: &mut Criterion) {
     group.bench_function("epochs_16", |b| {
         b.iter(|| black_box(PreparedEpoch::all(&spec, &descs).expect("drawn epochs are valid")))
     });
-    let margin = spec.robot.radius
-        + spec
-            .sensors
-            .range
-            .max(2.0 * spec.robot.v_max * spec.robot.dt);
     group.bench_function("maze_and_grid", |b| {
-        b.iter(|| {
-            let mut maze = Maze::new(&spec.maze, descs[0].d, descs[0].d_prime);
-            maze.build_grid(margin);
-            black_box(maze)
-        })
+        b.iter(|| black_box(PreparedEpoch::maze(&spec, &descs[0])))
     });
     group.bench_function("noise_table", |b| {
         b.iter(|| black_box(EpochNoise::new(&spec, descs[0].seed)))

@@ -116,15 +116,21 @@ impl PreparedEpoch {
     /// `desc` is validated (`index` names it in the error).
     pub fn new(spec: &ExperimentSpec, desc: &EpochDesc, index: usize) -> Result<Self, EpochError> {
         desc.validate(index)?;
+        Ok(Self {
+            desc: *desc,
+            maze: Self::maze(spec, desc),
+            noise: EpochNoise::new(spec, desc.seed),
+        })
+    }
+
+    /// The maze of `desc` (valid) with its wall grid, as [`Self::new`]
+    /// builds it.
+    pub fn maze(spec: &ExperimentSpec, desc: &EpochDesc) -> Maze {
         let mut maze = Maze::new(&spec.maze, desc.d, desc.d_prime);
         // Cover the sensors' reach and a step at twice v_max.
         let r = &spec.robot;
         maze.build_grid(r.radius + spec.sensors.range.max(2.0 * r.v_max * r.dt));
-        Ok(Self {
-            desc: *desc,
-            maze,
-            noise: EpochNoise::new(spec, desc.seed),
-        })
+        maze
     }
 
     /// Check that this epoch was prepared for `spec`'s number of steps.
