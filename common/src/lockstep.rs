@@ -728,6 +728,60 @@ struct PoolSlot {
     s: LaneState,
 }
 
+/// The order in which [`pooled_body`]'s lanes take a batch's (genome,
+/// epoch) tasks: longest predicted first, so that the tasks left for the
+/// end of the batch, when lanes run out of work and idle, are short ones.
+/// An epoch's predicted length is the number of steps its last finished
+/// task ran (`T` until one has finished): the genomes of a batch are a
+/// generation's, alike, and an epoch's maze and noise are the same for
+/// all of them. Ties go to the lowest (genome, epoch), so that a batch
+/// starts with its first genome's epochs. The order changes which lane
+/// plays a task and when, never a task's arithmetic or its outcome.
+#[derive(Debug)]
+struct TaskQueue {
+    /// Per epoch, the next genome whose task on it has not started.
+    next_genome: Vec<usize>,
+    /// Per epoch, its predicted length in steps.
+    predicted: Vec<u32>,
+    genomes: usize,
+}
+
+impl TaskQueue {
+    fn new(genomes: usize, epochs: usize, steps: u32) -> Self {
+        Self {
+            next_genome: vec![0; epochs],
+            predicted: vec![steps; epochs],
+            genomes,
+        }
+    }
+
+    /// The next task, `(genome, epoch)`, if any is left.
+    #[inline(never)]
+    fn pop(&mut self) -> Option<(usize, usize)> {
+        let mut best: Option<(usize, u32, usize)> = None;
+        for (e, (&g, &len)) in self.next_genome.iter().zip(&self.predicted).enumerate() {
+            if g >= self.genomes {
+                continue;
+            }
+            let better = match best {
+                None => true,
+                Some((_, blen, bg)) => len > blen || (len == blen && g < bg),
+            };
+            if better {
+                best = Some((e, len, g));
+            }
+        }
+        let (e, _, g) = best?;
+        self.next_genome[e] += 1;
+        Some((g, e))
+    }
+
+    /// A task on `epoch` ended after `steps` steps.
+    fn finished(&mut self, epoch: usize, steps: u32) {
+        self.predicted[epoch] = steps;
+    }
+}
+
 /// Every genome of `readouts` through all `prepared` epochs, the lanes
 /// shared by the whole batch: the outcomes (in genome, then epoch order)
 /// are bitwise those of [`evaluate_lockstep`] on each genome. Always
@@ -746,14 +800,10 @@ fn pooled_body(
     let k = prepared.len();
     let tasks = readouts.len() * k;
     let mut outcomes: Vec<Option<EpochOutcome>> = vec![None; tasks];
-    let mut next = 0usize;
-    let mut begin = |pool: &mut EsnPool, l: usize| -> Option<PoolSlot> {
-        let task = next;
-        if task >= tasks {
-            return None;
-        }
-        next += 1;
-        let (genome, epoch) = (task / k, task % k);
+    let mut queue = TaskQueue::new(readouts.len(), k, steps);
+    let begin = |pool: &mut EsnPool, queue: &mut TaskQueue, l: usize| -> Option<PoolSlot> {
+        let (genome, epoch) = queue.pop()?;
+        let task = genome * k + epoch;
         pool.load(l, &readouts[genome]);
         Some(PoolSlot {
             task,
@@ -765,7 +815,7 @@ fn pooled_body(
     };
     let mut slots: [Option<PoolSlot>; LANES] = [None; LANES];
     for (l, slot) in slots.iter_mut().enumerate() {
-        *slot = begin(pool, l);
+        *slot = begin(pool, &mut queue, l);
     }
     let mut sensors = [[0.0f32; LANES]; N_SENSORS];
     let mut wheels = [[0.0f32; LANES]; N_WHEELS];
@@ -800,7 +850,8 @@ fn pooled_body(
                 p.s.record(e, t);
             }
             outcomes[p.task] = Some(p.s.outcome(e, steps));
-            slots[l] = begin(pool, l);
+            queue.finished(p.epoch, p.t);
+            slots[l] = begin(pool, &mut queue, l);
         }
     }
     outcomes
@@ -1798,6 +1849,47 @@ mod tests {
         };
         assert_pooled_bitwise(esn.clone(), 5, 21);
         assert_pooled_bitwise(esn, 3, 7);
+    }
+
+    #[test]
+    fn task_queue_gives_every_task_once_first_genome_first() {
+        let mut q = TaskQueue::new(3, 4, 200);
+        let mut got = Vec::new();
+        while let Some(t) = q.pop() {
+            got.push(t);
+        }
+        // Without finished tasks every prediction is `T`: genome-major.
+        let want: Vec<(usize, usize)> = (0..3).flat_map(|g| (0..4).map(move |e| (g, e))).collect();
+        assert_eq!(got, want);
+    }
+
+    #[test]
+    fn task_queue_starts_the_longest_predicted_epochs_first() {
+        let mut q = TaskQueue::new(3, 4, 200);
+        for _ in 0..4 {
+            q.pop();
+        }
+        // Genome 0's epochs ran 50, 200, 10 and 120 steps.
+        for (e, len) in [(0, 50), (1, 200), (2, 10), (3, 120)] {
+            q.finished(e, len);
+        }
+        let mut got = Vec::new();
+        while let Some(t) = q.pop() {
+            got.push(t);
+        }
+        assert_eq!(
+            got,
+            [
+                (1, 1),
+                (2, 1),
+                (1, 3),
+                (2, 3),
+                (1, 0),
+                (2, 0),
+                (1, 2),
+                (2, 2)
+            ]
+        );
     }
 
     #[test]
