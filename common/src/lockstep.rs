@@ -626,8 +626,9 @@ impl LaneController for EsnLanes<'_> {
 /// An ESN whose lanes may hold different genomes of one batch (the
 /// reservoir update does not depend on the genome; the readout takes one
 /// weight per lane): same arithmetic per lane as [`EsnLanes`], so that a
-/// lane whose epoch ends early (its robot froze) takes the next (genome,
-/// epoch) of the batch instead of idling to the end of the group.
+/// lane whose epoch ends early (its robot froze) takes another (genome,
+/// epoch) of the batch ([`TaskQueue`]'s next) instead of idling to the end
+/// of the group.
 #[derive(Debug, Clone)]
 struct EsnPool<'a> {
     state: EsnState<'a>,
@@ -719,9 +720,10 @@ impl<'a> EsnPool<'a> {
 /// the epoch's bookkeeping.
 #[derive(Debug, Clone, Copy)]
 struct PoolSlot {
+    /// `genome · K + epoch`: the task's place in the batch's outcomes.
     task: usize,
-    /// `task / K` and `task % K`, the genome and the epoch (kept: a
-    /// division per lane and step is not free).
+    /// The genome and the epoch (kept: a division per lane and step is
+    /// not free).
     genome: usize,
     epoch: usize,
     t: u32,
