@@ -407,6 +407,14 @@ impl Workload {
             epochs: Arc::<[EpochDesc]>::from(epochs(exp.spec(), SEED, "bench", g, k)),
             genomes: genomes.clone(),
             generation: g,
+            // As a run's jobs: the next round's epochs, prepared ahead.
+            next_epochs: Some(Arc::<[EpochDesc]>::from(epochs(
+                exp.spec(),
+                SEED,
+                "bench",
+                g + 1,
+                k,
+            ))),
         };
         Ok(alternate(local, farm, job, seconds, 8)?)
     }

@@ -366,6 +366,16 @@ impl From<&EpochDesc> for wire::Epoch {
 
 /// Decode epoch `index` (the index goes into the error's field).
 pub fn epoch_from_wire(index: usize, e: &wire::Epoch) -> Result<EpochDesc, ConvertError> {
+    epoch_from_wire_in("epochs", index, e)
+}
+
+/// Decode element `index` of the epoch list `list` (`epochs` or
+/// `next_epochs`: the error's field is `list[index].field`).
+fn epoch_from_wire_in(
+    list: &str,
+    index: usize,
+    e: &wire::Epoch,
+) -> Result<EpochDesc, ConvertError> {
     let desc = EpochDesc {
         d: e.d,
         d_prime: e.d_prime,
@@ -373,8 +383,8 @@ pub fn epoch_from_wire(index: usize, e: &wire::Epoch) -> Result<EpochDesc, Conve
     };
     if let Err(err) = desc.validate(index) {
         let field = match &err {
-            common::epoch::EpochError::Invalid { field, .. } => format!("epochs[{index}].{field}"),
-            _ => format!("epochs[{index}]"),
+            common::epoch::EpochError::Invalid { field, .. } => format!("{list}[{index}].{field}"),
+            _ => format!("{list}[{index}]"),
         };
         return Err(ConvertError::new(field, err.to_string()));
     }
@@ -512,6 +522,9 @@ pub struct EvalRequest {
     pub generation: u64,
     /// For logs.
     pub batch_id: u64,
+    /// The epochs of the master's next batch, to prepare once this one is
+    /// answered (a hint; at most `limits.max_epochs`; may be empty).
+    pub next_epochs: Vec<EpochDesc>,
 }
 
 impl EvalRequest {
@@ -567,11 +580,27 @@ impl EvalRequest {
                 ),
             ));
         }
+        if r.next_epochs.len() > limits.max_epochs as usize {
+            return Err(ConvertError::new(
+                "next_epochs",
+                format!(
+                    "{} epochs, over the cap of {}",
+                    r.next_epochs.len(),
+                    limits.max_epochs
+                ),
+            ));
+        }
         let epochs = r
             .epochs
             .iter()
             .enumerate()
             .map(|(k, e)| epoch_from_wire(k, e))
+            .collect::<Result<Vec<_>, _>>()?;
+        let next_epochs = r
+            .next_epochs
+            .iter()
+            .enumerate()
+            .map(|(k, e)| epoch_from_wire_in("next_epochs", k, e))
             .collect::<Result<Vec<_>, _>>()?;
         let genomes = r
             .genomes
@@ -587,12 +616,14 @@ impl EvalRequest {
             genomes,
             generation: r.generation,
             batch_id: r.batch_id,
+            next_epochs,
         })
     }
 }
 
 /// Build a wire request (the master side). `with_experiment` carries the
-/// experiment; otherwise only its hash goes.
+/// experiment; otherwise only its hash goes. `next_epochs` is left empty
+/// (the farm sets it when it knows the next generation's epochs).
 pub fn encode_request(
     experiment: &Experiment,
     hash: ExperimentHash,
@@ -611,6 +642,7 @@ pub fn encode_request(
         genomes: genomes.iter().map(Into::into).collect(),
         generation,
         batch_id,
+        next_epochs: Vec::new(),
     }
 }
 

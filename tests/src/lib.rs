@@ -57,15 +57,18 @@ pub fn genomes(exp: &Experiment, count: usize, seed: u64) -> Vec<Genome> {
         .collect()
 }
 
-/// The job of generation `g`: `count` genomes and the experiment's K epochs.
+/// The job of generation `g`: `count` genomes and the experiment's K epochs,
+/// with generation `g + 1`'s epochs as the hint a run gives.
 pub fn job(exp: &Arc<Experiment>, g: u64, count: usize) -> EvalJob {
     let k = exp.spec().epoch.epochs as usize;
     let epochs: Arc<[EpochDesc]> = common::epoch::epochs(exp.spec(), 7, "train", g, k).into();
+    let next: Arc<[EpochDesc]> = common::epoch::epochs(exp.spec(), 7, "train", g + 1, k).into();
     EvalJob {
         experiment: exp.clone(),
         epochs,
         genomes: genomes(exp, count, 1000 + g),
         generation: g,
+        next_epochs: Some(next),
     }
 }
 

@@ -33,6 +33,8 @@ enum Mutation {
     NoEpochs,
     EpochField(usize, bool, f64),
     ExtraEpochs(usize),
+    NextEpochField(usize, bool, f64),
+    ExtraNextEpochs(usize),
     HashByte(usize, u8),
     HashLen(usize),
     SpecByte(usize, u8),
@@ -76,6 +78,9 @@ fn mutation() -> impl Strategy<Value = Mutation> {
         Just(Mutation::NoEpochs),
         (0..2usize, any::<bool>(), any_f64()).prop_map(|(e, w, v)| Mutation::EpochField(e, w, v)),
         (1..1100usize).prop_map(Mutation::ExtraEpochs),
+        (0..2usize, any::<bool>(), any_f64())
+            .prop_map(|(e, w, v)| Mutation::NextEpochField(e, w, v)),
+        (1..1100usize).prop_map(Mutation::ExtraNextEpochs),
         (0..32usize, 1..=255u8).prop_map(|(i, x)| Mutation::HashByte(i, x)),
         (0..40usize).prop_map(Mutation::HashLen),
         (0..4000usize, any::<u8>()).prop_map(|(i, b)| Mutation::SpecByte(i, b)),
@@ -159,6 +164,22 @@ fn apply(req: &mut wire::EvaluateRequest, m: &Mutation) {
         Mutation::ExtraEpochs(k) => {
             if let Some(first) = req.epochs.first().cloned() {
                 req.epochs.extend(std::iter::repeat_n(first, *k));
+            }
+        }
+        Mutation::NextEpochField(e, which, v) => {
+            let n = req.next_epochs.len();
+            if n > 0 {
+                let ep = &mut req.next_epochs[e % n];
+                if *which {
+                    ep.d = *v
+                } else {
+                    ep.d_prime = *v
+                }
+            }
+        }
+        Mutation::ExtraNextEpochs(k) => {
+            if let Some(first) = req.next_epochs.first().cloned() {
+                req.next_epochs.extend(std::iter::repeat_n(first, *k));
             }
         }
         Mutation::HashByte(i, x) => {
@@ -249,6 +270,7 @@ fn random_request() -> impl Strategy<Value = wire::EvaluateRequest> {
                 .collect(),
             generation: 0,
             batch_id: 0,
+            next_epochs: Vec::new(),
         })
 }
 
@@ -257,7 +279,12 @@ fn ten_thousand_random_and_mutated_requests_are_answered_or_invalid_argument() {
     let exp = small_experiment(10, 1, 5);
     let hash = ExperimentHash::of(&exp);
     let epochs = common::epoch::epochs(exp.spec(), 9, "train", 0, 2);
-    let valid = encode_request(&exp, hash, true, &epochs, &genomes(&exp, 3, 1), 0, 0);
+    let mut valid = encode_request(&exp, hash, true, &epochs, &genomes(&exp, 3, 1), 0, 0);
+    // As the farm sends them: with the next generation's epochs as a hint.
+    valid.next_epochs = common::epoch::epochs(exp.spec(), 9, "train", 1, 2)
+        .iter()
+        .map(Into::into)
+        .collect();
 
     let w = WorkerProc::start(worker_bin(), &["--threads", "1"]);
     let rt = tokio::runtime::Builder::new_current_thread()

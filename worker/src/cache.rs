@@ -139,6 +139,38 @@ impl PreparedCache {
             None => prepare().map(Arc::new),
         }
     }
+
+    /// Prepare `epochs` of experiment `hash` ahead of the request that will
+    /// use them (a request's `next_epochs`), unless the cache already holds
+    /// them or another thread is preparing them: then return at once rather
+    /// than wait. Whether this ran changes no result, only whether that
+    /// request waits for the preparation. Returns whether it prepared.
+    pub fn prefetch(
+        &self,
+        hash: ExperimentHash,
+        exp: &Experiment,
+        epochs: &[common::EpochDesc],
+    ) -> bool {
+        let cell = {
+            let mut entries = self.entries.lock().unwrap_or_else(|p| p.into_inner());
+            if entries
+                .iter()
+                .any(|(h, e, _)| *h == hash && e.as_slice() == epochs)
+            {
+                return false;
+            }
+            let cell = PreparedCell::default();
+            entries.push_front((hash, epochs.to_vec(), cell.clone()));
+            entries.truncate(self.capacity);
+            cell
+        };
+        cell.get_or_init(|| {
+            common::PreparedEpoch::all(exp.spec(), epochs)
+                .ok()
+                .map(Arc::new)
+        });
+        true
+    }
 }
 
 #[cfg(test)]
@@ -163,5 +195,35 @@ mod prepared_tests {
         let other = cache.get_or_prepare(hash, &exp, &b).expect("prepare");
         assert!(!Arc::ptr_eq(&first, &other));
         assert_ne!(*first, *other);
+    }
+
+    #[test]
+    fn prefetched_epochs_are_what_the_next_request_gets_and_are_prepared_once() {
+        let spec = common::ExperimentSpec::default();
+        let exp = Experiment::new(spec.clone(), 1).expect("experiment");
+        let hash = ExperimentHash::of(&exp);
+        let a = common::epoch::epochs(&spec, 1, "t", 0, 3);
+        let b = common::epoch::epochs(&spec, 1, "t", 1, 3);
+        let cache = PreparedCache::new(4);
+        assert!(cache.prefetch(hash, &exp, &b), "not yet held: prepared");
+        assert!(!cache.prefetch(hash, &exp, &b), "held: not prepared again");
+        let cell = {
+            let entries = cache.entries.lock().expect("lock");
+            entries
+                .iter()
+                .find(|(h, e, _)| *h == hash && *e == b)
+                .map(|(_, _, c)| c.clone())
+                .expect("the prefetch left an entry")
+        };
+        let held = cell.get().cloned().flatten().expect("filled by prefetch");
+        let got = cache.get_or_prepare(hash, &exp, &b).expect("cached");
+        assert!(Arc::ptr_eq(&held, &got), "the request used the prefetch");
+        assert_eq!(*got, common::PreparedEpoch::all(&spec, &b).expect("fresh"));
+        // Epochs a request already prepared are not prepared again either,
+        // and a prefetch under another experiment's hash is its own entry.
+        cache.get_or_prepare(hash, &exp, &a).expect("prepare");
+        assert!(!cache.prefetch(hash, &exp, &a));
+        let other = ExperimentHash([7; 32]);
+        assert!(cache.prefetch(other, &exp, &a));
     }
 }

@@ -58,6 +58,19 @@ impl CpuPool {
         }
     }
 
+    /// Queue `f` on the pool without waiting for it (work that only warms
+    /// a cache); a panic in `f` is logged and the worker keeps serving.
+    pub fn spawn<F>(&self, f: F)
+    where
+        F: FnOnce() + Send + 'static,
+    {
+        self.pool.spawn(move || {
+            if catch_unwind(AssertUnwindSafe(f)).is_err() {
+                tracing::warn!("a background task panicked");
+            }
+        });
+    }
+
     /// Run `f` on the pool synchronously (for in-process callers).
     pub fn install<T: Send, F: FnOnce() -> T + Send>(&self, f: F) -> T {
         self.pool.install(f)

@@ -102,8 +102,12 @@ fn evaluate_parallel(
     Ok(out)
 }
 
-/// Everything a request needs, done on the CPU pool.
-fn handle(inner: &Inner, req: wire::EvaluateRequest) -> Result<Vec<GenomeEval>, Status> {
+/// Everything a request needs, done on the CPU pool. Once the batch is
+/// evaluated, if no other batch is in flight (the worker would go idle
+/// while the master runs its optimiser), its `next_epochs` are queued for
+/// preparation on the pool, to be ready when the next generation's first
+/// batch comes.
+fn handle(inner: &Arc<Inner>, req: wire::EvaluateRequest) -> Result<Vec<GenomeEval>, Status> {
     let limits: &Limits = &inner.info.limits;
     let req =
         EvalRequest::from_wire(req, limits).map_err(|e| Status::invalid_argument(e.to_string()))?;
@@ -134,15 +138,23 @@ fn handle(inner: &Inner, req: wire::EvaluateRequest) -> Result<Vec<GenomeEval>, 
             .prepared
             .get_or_prepare(req.experiment.hash(), &exp, &req.epochs)
     };
-    prepared
-        .and_then(|p| evaluate_parallel(&exp, &p, &req.genomes))
-        .map_err(|e| {
-            let field = match &e {
-                common::EvalError::Genome { index, .. } => format!("genomes[{index}]"),
-                common::EvalError::Epoch(_) | common::EvalError::NoEpochs => "epochs".to_string(),
-            };
-            Status::invalid_argument(format!("{field}: {e}"))
-        })
+    let evals = prepared.and_then(|p| evaluate_parallel(&exp, &p, &req.genomes));
+    let alone = inner.in_flight.load(Ordering::SeqCst) == 1;
+    if evals.is_ok() && alone && !req.next_epochs.is_empty() {
+        let (ahead, hash, next) = (inner.clone(), req.experiment.hash(), req.next_epochs);
+        inner.pool.spawn(move || {
+            if ahead.prepared.prefetch(hash, &exp, &next) {
+                tracing::trace!("prepared the next epochs ahead");
+            }
+        });
+    }
+    evals.map_err(|e| {
+        let field = match &e {
+            common::EvalError::Genome { index, .. } => format!("genomes[{index}]"),
+            common::EvalError::Epoch(_) | common::EvalError::NoEpochs => "epochs".to_string(),
+        };
+        Status::invalid_argument(format!("{field}: {e}"))
+    })
 }
 
 #[tonic::async_trait]
@@ -197,5 +209,101 @@ impl wire::evaluator_server::Evaluator for EvaluatorService {
                 Err(status)
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proto::convert::{encode_request, ExperimentHash};
+    use wire::evaluator_server::Evaluator as _;
+
+    fn service(threads: usize) -> EvaluatorService {
+        let info = WorkerInfo {
+            protocol_version: proto::PROTOCOL_VERSION,
+            fingerprint: proto::FINGERPRINT.to_string(),
+            cores: threads as u32,
+            limits: Limits::default(),
+            worker_id: "test".into(),
+        };
+        EvaluatorService::new(info, CpuPool::new(threads).expect("pool"), 2)
+    }
+
+    fn small() -> (Experiment, Vec<common::Genome>) {
+        let mut spec = common::ExperimentSpec::default();
+        spec.epoch.steps = 20;
+        spec.epoch.epochs = 2;
+        let exp = Experiment::new(spec, 4).expect("experiment");
+        let n = exp.spec().controller.genome_len().expect("dense");
+        (exp, vec![common::Genome::Dense(vec![0.01; n])])
+    }
+
+    /// Wait until the pool has run everything queued before this call.
+    async fn drain(s: &EvaluatorService) {
+        s.inner.pool.run(|| ()).await.expect("pool alive");
+    }
+
+    #[tokio::test]
+    async fn an_answered_batch_alone_prepares_its_next_epochs_ahead() {
+        let s = service(1);
+        let (exp, genomes) = small();
+        let hash = ExperimentHash::of(&exp);
+        let now = common::epoch::epochs(exp.spec(), 4, "train", 0, 2);
+        let next = common::epoch::epochs(exp.spec(), 4, "train", 1, 2);
+        let mut req = encode_request(&exp, hash, true, &now, &genomes, 0, 0);
+        req.next_epochs = next.iter().map(Into::into).collect();
+        let reply = s.evaluate(Request::new(req)).await.expect("answered");
+        assert_eq!(reply.into_inner().results.len(), 1);
+        drain(&s).await;
+        // Held already: a prefetch of them now has nothing to do.
+        assert!(!s.inner.prepared.prefetch(hash, &exp, &next));
+        // While epochs never hinted at are not held.
+        let later = common::epoch::epochs(exp.spec(), 4, "train", 2, 2);
+        assert!(s.inner.prepared.prefetch(hash, &exp, &later));
+    }
+
+    #[tokio::test]
+    async fn a_batch_with_another_in_flight_leaves_the_hint() {
+        let s = service(1);
+        let (exp, genomes) = small();
+        let hash = ExperimentHash::of(&exp);
+        let now = common::epoch::epochs(exp.spec(), 4, "train", 0, 2);
+        let next = common::epoch::epochs(exp.spec(), 4, "train", 1, 2);
+        let mut req = encode_request(&exp, hash, true, &now, &genomes, 0, 0);
+        req.next_epochs = next.iter().map(Into::into).collect();
+        let _other = InFlight::new(&s.inner.in_flight);
+        s.evaluate(Request::new(req)).await.expect("answered");
+        drain(&s).await;
+        assert!(s.inner.prepared.prefetch(hash, &exp, &next), "not prepared");
+    }
+
+    #[tokio::test]
+    async fn a_bad_hint_is_refused_by_name() {
+        let s = service(1);
+        let (exp, genomes) = small();
+        let hash = ExperimentHash::of(&exp);
+        let now = common::epoch::epochs(exp.spec(), 4, "train", 0, 2);
+        let mut req = encode_request(&exp, hash, true, &now, &genomes, 0, 0);
+        let mut bad: Vec<wire::Epoch> = now.iter().map(Into::into).collect();
+        bad[1].d_prime = f64::NAN;
+        req.next_epochs = bad;
+        let status = s
+            .evaluate(Request::new(req.clone()))
+            .await
+            .expect_err("refused");
+        assert_eq!(status.code(), tonic::Code::InvalidArgument);
+        assert!(
+            status.message().contains("next_epochs[1].d_prime"),
+            "{}",
+            status.message()
+        );
+        req.next_epochs = vec![wire::Epoch::from(&now[0]); 1025];
+        let status = s.evaluate(Request::new(req)).await.expect_err("refused");
+        assert_eq!(status.code(), tonic::Code::InvalidArgument);
+        assert!(
+            status.message().starts_with("next_epochs"),
+            "{}",
+            status.message()
+        );
     }
 }

@@ -691,7 +691,7 @@ impl Farm {
         let with_experiment = self.slots[slot].knows != Some(hash);
         let attempt_id = self.next_attempt;
         self.next_attempt += 1;
-        let req = encode_request(
+        let mut req = encode_request(
             &job.experiment,
             hash,
             with_experiment,
@@ -700,6 +700,11 @@ impl Farm {
             job.generation,
             attempt_id,
         );
+        // Every batch carries the hint; a worker acts on it when it has no
+        // other batch in flight (it would otherwise go idle).
+        if let Some(next) = &job.next_epochs {
+            req.next_epochs = next.iter().map(Into::into).collect();
+        }
         let deadline = self.deadline_for(slot, end - start);
         let s = &mut self.slots[slot];
         if s.in_flight == 0 {

@@ -156,6 +156,7 @@ mod tests {
             epochs: Arc::<[EpochDesc]>::from(descs),
             genomes,
             generation: 0,
+            next_epochs: None,
         }
     }
 

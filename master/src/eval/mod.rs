@@ -16,7 +16,7 @@
 //! # fn demo(experiment: Arc<common::Experiment>, epochs: Arc<[common::EpochDesc]>,
 //! #         genomes: Vec<common::Genome>) -> Result<(), master::eval::EvalError> {
 //! let mut pool = LocalPool::new(None)?;
-//! let job = EvalJob { experiment, epochs, genomes, generation: 0 };
+//! let job = EvalJob { experiment, epochs, genomes, generation: 0, next_epochs: None };
 //! let results = pool.evaluate(&job)?; // results[i] is job.genomes[i]
 //! # Ok(()) }
 //! ```
@@ -46,6 +46,10 @@ pub struct EvalJob {
     pub genomes: Vec<Genome>,
     /// The generation, for logs and tracing spans (no effect on results).
     pub generation: u64,
+    /// The epochs of the job expected next (the next generation's), when
+    /// known: a farm's workers prepare them once they have answered this
+    /// job, while the optimiser runs. A hint, with no effect on results.
+    pub next_epochs: Option<Arc<[EpochDesc]>>,
 }
 
 /// Why a job could not be evaluated.

@@ -256,11 +256,16 @@ pub fn run_one(
         let candidates = st.optimizer.ask()?;
         let epochs: Arc<[EpochDesc]> =
             common::epoch::epochs(&spec, seed, "train", st.generation, k).into();
+        // The next generation's epochs, for workers to prepare while the
+        // optimiser runs (none when this generation spends the budget).
+        let next_epochs = (st.evaluations + (candidates.len() as u64) < budget)
+            .then(|| common::epoch::epochs(&spec, seed, "train", st.generation + 1, k).into());
         let job = EvalJob {
             experiment: experiment.clone(),
             epochs,
             genomes: candidates.iter().map(|c| c.genome.clone()).collect(),
             generation: st.generation,
+            next_epochs,
         };
         let results = evaluator.evaluate(&job).map_err(|source| RunError::Eval {
             generation: st.generation,
@@ -451,6 +456,7 @@ fn test_genome(
         epochs,
         genomes: vec![genome.clone()],
         generation,
+        next_epochs: None,
     };
     let mut r = evaluator
         .evaluate(&job)
