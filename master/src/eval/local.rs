@@ -1,8 +1,9 @@
 //! The in-process evaluator: a rayon pool over the genomes.
 
+use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
-use common::GenomeEval;
+use common::{EpochDesc, Experiment, GenomeEval, PreparedEpoch};
 use rayon::prelude::*;
 
 use super::{EvalError, EvalJob, Evaluator, WorkerStats};
@@ -15,6 +16,19 @@ pub struct LocalPool {
     threads: usize,
     stats: WorkerStats,
     busy: Duration,
+    /// The last job's `next_epochs`, being prepared on the pool.
+    ahead: Option<Ahead>,
+    /// Jobs that found their epochs prepared ahead.
+    used_ahead: u64,
+}
+
+/// Epochs prepared on the pool while the optimiser runs (a job's
+/// `next_epochs` hint), for the next job if it has them.
+#[derive(Debug)]
+struct Ahead {
+    experiment: Arc<Experiment>,
+    epochs: Arc<[EpochDesc]>,
+    done: mpsc::Receiver<Result<Vec<PreparedEpoch>, EvalError>>,
 }
 
 impl LocalPool {
@@ -35,6 +49,8 @@ impl LocalPool {
                 ..Default::default()
             },
             busy: Duration::ZERO,
+            ahead: None,
+            used_ahead: 0,
         })
     }
 
@@ -52,29 +68,63 @@ impl LocalPool {
     pub fn threads(&self) -> usize {
         self.threads
     }
+
+    /// Jobs so far whose epochs were prepared ahead, from the job before's
+    /// `next_epochs`.
+    pub fn jobs_prepared_ahead(&self) -> u64 {
+        self.used_ahead
+    }
+
+    /// Start preparing `job.next_epochs` on the pool, whose threads are
+    /// idle while the optimiser runs on the caller's; the next job uses
+    /// them if it has those epochs, and otherwise prepares its own.
+    fn prepare_ahead(&mut self, job: &EvalJob) {
+        let Some(next) = &job.next_epochs else {
+            return;
+        };
+        let (tx, done) = mpsc::channel();
+        let (exp, epochs) = (job.experiment.clone(), next.clone());
+        self.pool.spawn(move || {
+            // The receiver is gone only if the pool was dropped.
+            let _ = tx.send(prepare_in_pool(&exp, &epochs));
+        });
+        self.ahead = Some(Ahead {
+            experiment: job.experiment.clone(),
+            epochs: next.clone(),
+            done,
+        });
+    }
+}
+
+/// Prepare `epochs` on the current rayon pool, in parallel (each is a
+/// function of its description alone, so this changes nothing but the
+/// time; an invalid epoch is reported as [`common::PreparedEpoch::all`]
+/// would, the first one).
+fn prepare_in_pool(
+    exp: &Experiment,
+    epochs: &[EpochDesc],
+) -> Result<Vec<PreparedEpoch>, EvalError> {
+    if epochs.is_empty() {
+        return Err(common::EvalError::NoEpochs.into());
+    }
+    let each: Vec<_> = epochs
+        .par_iter()
+        .enumerate()
+        .map(|(i, d)| PreparedEpoch::new(exp.spec(), d, i))
+        .collect();
+    each.into_iter()
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| common::EvalError::from(e).into())
 }
 
 /// Evaluate `job` on the current rayon pool, a few genomes per task
-/// ([`common::eval::parallel_chunk`]), results in genome order. The epochs
-/// are prepared once for the whole job, in parallel (each is a function of
-/// its description alone, so this changes nothing but the time; an invalid
-/// epoch is reported as [`common::PreparedEpoch::all`] would, the first
-/// one).
-pub(crate) fn evaluate_in_pool(job: &EvalJob) -> Result<Vec<GenomeEval>, EvalError> {
+/// ([`common::eval::parallel_chunk`]), results in genome order, on its
+/// epochs prepared once for the whole job ([`prepare_in_pool`]).
+fn evaluate_prepared_in_pool(
+    job: &EvalJob,
+    prepared: &[PreparedEpoch],
+) -> Result<Vec<GenomeEval>, EvalError> {
     let exp = &*job.experiment;
-    if job.epochs.is_empty() {
-        return Err(common::EvalError::NoEpochs.into());
-    }
-    let each: Vec<_> = job
-        .epochs
-        .par_iter()
-        .enumerate()
-        .map(|(i, d)| common::PreparedEpoch::new(exp.spec(), d, i))
-        .collect();
-    let prepared = each
-        .into_iter()
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(common::EvalError::from)?;
     let chunk = common::eval::parallel_chunk(job.genomes.len(), rayon::current_num_threads());
     let per_genome: Vec<Result<Vec<GenomeEval>, common::EvalError>> = job
         .genomes
@@ -82,7 +132,7 @@ pub(crate) fn evaluate_in_pool(job: &EvalJob) -> Result<Vec<GenomeEval>, EvalErr
         .with_max_len(1)
         .enumerate()
         .map(|(c, gs)| {
-            common::eval::evaluate_prepared(exp, &prepared, gs).map_err(|e| match e {
+            common::eval::evaluate_prepared(exp, prepared, gs).map_err(|e| match e {
                 common::EvalError::Genome { index, source } => common::EvalError::Genome {
                     index: c * chunk + index,
                     source,
@@ -107,7 +157,27 @@ impl Evaluator for LocalPool {
         )
         .entered();
         let start = Instant::now();
-        let out = self.pool.install(|| evaluate_in_pool(job))?;
+        // The epochs prepared ahead if the last job's hint named these
+        // (waited for here, outside the pool), else prepared now. A hint
+        // for another job (a test job in between) is kept for that one.
+        let named = self.ahead.as_ref().is_some_and(|a| {
+            Arc::ptr_eq(&a.experiment, &job.experiment) && *a.epochs == *job.epochs
+        });
+        let ahead = if named { self.ahead.take() } else { None };
+        let prepared = match ahead.and_then(|a| a.done.recv().ok()) {
+            Some(p) => {
+                self.used_ahead += 1;
+                p
+            }
+            None => self
+                .pool
+                .install(|| prepare_in_pool(&job.experiment, &job.epochs)),
+        };
+        let out = prepared.and_then(|p| self.pool.install(|| evaluate_prepared_in_pool(job, &p)));
+        if out.is_ok() {
+            self.prepare_ahead(job);
+        }
+        let out = out?;
         self.busy += start.elapsed();
         self.stats.batches += 1;
         self.stats.evaluations += out.len() as u64;
@@ -174,6 +244,37 @@ mod tests {
     }
 
     #[test]
+    fn epochs_prepared_ahead_give_the_same_results_and_a_wrong_hint_is_ignored() {
+        let first = job(&[]);
+        let mut second = job(&[]);
+        second.epochs = epochs(first.experiment.spec(), 3, "t", 1, 16).into();
+        second.experiment = first.experiment.clone();
+        let want =
+            |j: &EvalJob| evaluate_batch(&j.experiment, &j.epochs, &j.genomes).expect("serial");
+        for threads in [1, 2] {
+            let mut pool = LocalPool::new(Some(threads)).expect("pool");
+            // A right hint: the second job uses the epochs prepared ahead.
+            let mut hinted = first.clone();
+            hinted.next_epochs = Some(second.epochs.clone());
+            assert_eq!(pool.evaluate(&hinted).expect("first"), want(&first));
+            // A job in between with other epochs leaves the hint in place.
+            let mut between = first.clone();
+            between.genomes.truncate(1);
+            assert_eq!(pool.evaluate(&between).expect("between"), want(&between));
+            assert_eq!(pool.evaluate(&second).expect("second"), want(&second));
+            assert_eq!(pool.jobs_prepared_ahead(), 1, "{threads} threads");
+            // A wrong hint: the next job prepares its own epochs.
+            let mut wrong = second.clone();
+            wrong.next_epochs = Some(first.epochs.clone());
+            let mut third = second.clone();
+            third.epochs = epochs(first.experiment.spec(), 3, "t", 2, 16).into();
+            assert_eq!(pool.evaluate(&wrong).expect("hinted"), want(&second));
+            assert_eq!(pool.evaluate(&third).expect("third"), want(&third));
+            assert_eq!(pool.jobs_prepared_ahead(), 1, "{threads} threads");
+        }
+    }
+
+    #[test]
     fn the_first_invalid_epoch_is_the_one_reported() {
         let job = job(&[(11, -1.0), (3, f64::NAN), (14, 0.0)]);
         let serial = evaluate_batch(&job.experiment, &job.epochs, &job.genomes)
@@ -187,5 +288,21 @@ mod tests {
                 .expect_err("invalid epochs");
             assert_eq!(got.to_string(), serial);
         }
+        // The same error when the epochs were prepared ahead (no NaN here:
+        // a hint holding a NaN never equals the job's epochs, and the job
+        // prepares its own).
+        let mut job = self::job(&[(11, -1.0), (14, 0.0)]);
+        let serial = evaluate_batch(&job.experiment, &job.epochs, &job.genomes)
+            .expect_err("invalid epochs")
+            .to_string();
+        assert!(serial.contains("epoch 11"), "{serial}");
+        let mut before = self::job(&[]);
+        job.experiment = before.experiment.clone();
+        before.next_epochs = Some(job.epochs.clone());
+        let mut pool = LocalPool::new(Some(2)).expect("pool");
+        pool.evaluate(&before).expect("valid job");
+        let got = pool.evaluate(&job).expect_err("invalid epochs");
+        assert_eq!(got.to_string(), serial);
+        assert_eq!(pool.jobs_prepared_ahead(), 1);
     }
 }
