@@ -8,7 +8,7 @@
 //! simulates all 200 steps, and the controller still does all its work
 //! (the ESN reservoir and NEAT's hidden nodes run on the real sensor
 //! readings). The oracle's epoch is the reference for a moving robot.
-//! Batches: ESN genomes sharing the lanes, NEAT networks two at a time.
+//! Batches: ESN genomes sharing the lanes, NEAT networks four and two at a time.
 //! `prepare`: building a job's epochs (mazes, wall grids, noise tables).
 
 use std::hint::black_box;
@@ -284,11 +284,12 @@ fn bench_esn_batch(c: &mut Criterion) {
 }
 
 /// A batch of 16 still NEAT genomes (50 hidden nodes, output links 0, as
-/// `master bench`'s `neat50`): two networks at a time through
-/// `evaluate_prepared`, against one lockstep group per genome; throughput
-/// in robot-steps.
+/// `master bench`'s `neat50`): four and two networks at a time through
+/// `evaluate_neat_batch_with` (on this CPU's best instruction set, and on
+/// AVX2 where the CPU has AVX-512), against one lockstep group per genome;
+/// throughput in robot-steps.
 fn bench_neat_batch(c: &mut Criterion) {
-    use common::eval::evaluate_prepared;
+    use common::lockstep::{evaluate_neat_batch_with, Isa};
     let (exp, prepared) = experiment(ControllerSpec::Neat(NeatSpec::default()));
     let spec = exp.spec();
     let k = prepared.len();
@@ -297,9 +298,28 @@ fn bench_neat_batch(c: &mut Criterion) {
     group.throughput(criterion::Throughput::Elements(
         (genomes.len() * k) as u64 * u64::from(spec.epoch.steps),
     ));
-    group.bench_function("two_networks_at_a_time", |b| {
-        b.iter(|| black_box(evaluate_prepared(&exp, &prepared, &genomes).expect("valid batch")))
-    });
+    let best = Isa::detect();
+    let mut isas = vec![("", best)];
+    if best == Isa::Avx512 {
+        isas.push(("_avx2", Isa::Avx2));
+    }
+    for (suffix, isa) in isas {
+        for (name, at_once) in [("four", 4), ("two", 2)] {
+            let id = format!("{name}_networks_at_a_time{suffix}");
+            group.bench_function(id, |b| {
+                b.iter(|| {
+                    let (ctx, lane_ctx) = (exp.context(), exp.lane_context());
+                    black_box(
+                        evaluate_neat_batch_with(
+                            spec, ctx, lane_ctx, &prepared, &genomes, isa, at_once,
+                        )
+                        .expect("a NEAT experiment")
+                        .expect("valid batch"),
+                    )
+                })
+            });
+        }
+    }
     group.bench_function("lockstep_per_genome", |b| {
         b.iter(|| lockstep_per_genome(&exp, &prepared, &genomes))
     });

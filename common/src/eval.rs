@@ -97,7 +97,8 @@ pub fn evaluate_prepared(
     if let Some(r) = evaluate_esn_batch(spec, exp.context(), lane_ctx, prepared, genomes, isa) {
         return r.map_err(|(index, source)| EvalError::Genome { index, source });
     }
-    // NEAT networks run two at a time, their node updates interleaved.
+    // NEAT networks run four (AVX-512) or two at a time, their node updates
+    // interleaved.
     if let Some(r) = evaluate_neat_batch(spec, exp.context(), lane_ctx, prepared, genomes, isa) {
         return r.map_err(|(index, source)| EvalError::Genome { index, source });
     }

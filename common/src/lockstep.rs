@@ -1102,45 +1102,44 @@ impl NeatLanes {
     }
 }
 
-/// The steps of two NEAT networks at once, node by node in turn: a network
+/// The steps of `M` NEAT networks at once, node by node in turn: a network
 /// is one chain of dependent `tanh`s (each node waits for the nodes it
-/// reads), and two independent chains overlap in the CPU. Each network's
-/// arithmetic is its own [`NeatLanes::step_body`]'s, in the same order; a
-/// network whose `sensors` are `None` (every lane frozen) is not stepped.
+/// reads), and independent chains overlap in the CPU. Each network's
+/// arithmetic is its own [`NeatLanes::step_body`]'s, in the same order; the
+/// network of a group with no live lane is not stepped, and a network that
+/// runs out of nodes drops out while the longer ones go on.
 #[inline(always)]
-fn neat_step_two(
-    a: &mut NeatLanes,
-    sa: Option<&[Lanes; N_SENSORS]>,
-    wa: &mut [Lanes; N_WHEELS],
-    b: &mut NeatLanes,
-    sb: Option<&[Lanes; N_SENSORS]>,
-    wb: &mut [Lanes; N_WHEELS],
+fn neat_step_many<const M: usize>(
+    nets: &mut [&mut NeatLanes; M],
+    groups: &mut [Group<'_>; M],
+    live: [bool; M],
 ) {
-    let na = sa.map_or(0, |s| {
-        a.set_inputs(s);
-        a.order.len()
-    });
-    let nb = sb.map_or(0, |s| {
-        b.set_inputs(s);
-        b.order.len()
-    });
-    let both = na.min(nb);
-    for k in 0..both {
-        a.node(k);
-        b.node(k);
+    let mut len = [0usize; M];
+    for j in 0..M {
+        if live[j] {
+            nets[j].set_inputs(&groups[j].sensors);
+            len[j] = nets[j].order.len();
+        }
     }
-    // The longer network's remaining nodes (one of these ranges is empty).
-    for k in both..na {
-        a.node(k);
+    let all = len.iter().copied().min().unwrap_or(0);
+    let longest = len.iter().copied().max().unwrap_or(0);
+    for k in 0..all {
+        for net in nets.iter_mut() {
+            net.node(k);
+        }
     }
-    for k in both..nb {
-        b.node(k);
+    // The longer networks' remaining nodes, still in turn.
+    for k in all..longest {
+        for (net, &n) in nets.iter_mut().zip(&len) {
+            if k < n {
+                net.node(k);
+            }
+        }
     }
-    if sa.is_some() {
-        a.wheels(wa);
-    }
-    if sb.is_some() {
-        b.wheels(wb);
+    for j in 0..M {
+        if live[j] {
+            nets[j].wheels(&mut groups[j].wheels);
+        }
     }
 }
 
@@ -1471,73 +1470,105 @@ fn run_lanes_body(
     (g.outcomes(steps), g.simulated)
 }
 
-/// Two groups of epochs, each with its own NEAT network, side by side: the
+/// `M` groups of epochs, each with its own NEAT network, side by side: the
 /// outcomes are bitwise those of [`run_lanes`] on each (the same per-lane
-/// operations; only the two networks' node updates alternate).
+/// operations; only the networks' node updates alternate).
 #[inline(always)]
-fn run_neat_two_body(
+fn run_neat_many_body<const M: usize>(
     spec: &ExperimentSpec,
-    ea: &[PreparedEpoch],
-    a: &mut NeatLanes,
-    eb: &[PreparedEpoch],
-    b: &mut NeatLanes,
-) -> [Vec<EpochOutcome>; 2] {
+    epochs: [&[PreparedEpoch]; M],
+    mut nets: [&mut NeatLanes; M],
+) -> [Vec<EpochOutcome>; M] {
     let robot = &spec.robot;
     let (radius, range) = (robot.radius, spec.sensors.range);
     let steps = spec.epoch.steps;
-    let (mut ga, mut gb) = (Group::new(ea), Group::new(eb));
-    a.reset();
-    b.reset();
-    for t in 1..=steps {
-        let (live_a, live_b) = (ga.n_live > 0, gb.n_live > 0);
-        if live_a {
-            ga.sense(t, radius, range);
-        }
-        if live_b {
-            gb.sense(t, radius, range);
-        }
-        if live_a || live_b {
-            neat_step_two(
-                a,
-                live_a.then_some(&ga.sensors),
-                &mut ga.wheels,
-                b,
-                live_b.then_some(&gb.sensors),
-                &mut gb.wheels,
-            );
-        }
-        if live_a {
-            ga.advance(robot, t);
-        }
-        if live_b {
-            gb.advance(robot, t);
-        }
-        ga.record(t);
-        gb.record(t);
+    let mut groups = epochs.map(Group::new);
+    for net in nets.iter_mut() {
+        net.reset();
     }
-    [ga.outcomes(steps), gb.outcomes(steps)]
+    for t in 1..=steps {
+        let live: [bool; M] = std::array::from_fn(|j| groups[j].n_live > 0);
+        for (g, &l) in groups.iter_mut().zip(&live) {
+            if l {
+                g.sense(t, radius, range);
+            }
+        }
+        if live.contains(&true) {
+            neat_step_many(&mut nets, &mut groups, live);
+        }
+        for (g, &l) in groups.iter_mut().zip(&live) {
+            if l {
+                g.advance(robot, t);
+            }
+        }
+        for g in groups.iter_mut() {
+            g.record(t);
+        }
+    }
+    groups.each_ref().map(|g| g.outcomes(steps))
 }
 
-/// [`run_neat_two_body`] compiled for `isa`.
+#[inline(always)]
+fn run_neat_two_body(
+    spec: &ExperimentSpec,
+    epochs: [&[PreparedEpoch]; 2],
+    nets: [&mut NeatLanes; 2],
+) -> [Vec<EpochOutcome>; 2] {
+    run_neat_many_body(spec, epochs, nets)
+}
+
+#[inline(always)]
+fn run_neat_four_body(
+    spec: &ExperimentSpec,
+    epochs: [&[PreparedEpoch]; 4],
+    nets: [&mut NeatLanes; 4],
+) -> [Vec<EpochOutcome>; 4] {
+    run_neat_many_body(spec, epochs, nets)
+}
+
+/// Two NEAT networks side by side ([`run_neat_many_body`]), compiled for
+/// `isa`.
 fn run_neat_two(
     spec: &ExperimentSpec,
-    ea: &[PreparedEpoch],
-    a: &mut NeatLanes,
-    eb: &[PreparedEpoch],
-    b: &mut NeatLanes,
+    epochs: [&[PreparedEpoch]; 2],
+    nets: [&mut NeatLanes; 2],
     isa: Isa,
 ) -> [Vec<EpochOutcome>; 2] {
     isa_call!(isa, run_neat_two_body(
         spec: &ExperimentSpec,
-        ea: &[PreparedEpoch],
-        a: &mut NeatLanes,
-        eb: &[PreparedEpoch],
-        b: &mut NeatLanes,
+        epochs: [&[PreparedEpoch]; 2],
+        nets: [&mut NeatLanes; 2],
     ) -> [Vec<EpochOutcome>; 2])
 }
 
-/// Every NEAT genome of `genomes` through all `prepared` epochs, two
-/// (genome, group of [`LANES`] epochs) at a time ([`run_neat_two`]): the
+/// Four NEAT networks side by side ([`run_neat_many_body`]), compiled for
+/// `isa`.
+fn run_neat_four(
+    spec: &ExperimentSpec,
+    epochs: [&[PreparedEpoch]; 4],
+    nets: [&mut NeatLanes; 4],
+    isa: Isa,
+) -> [Vec<EpochOutcome>; 4] {
+    isa_call!(isa, run_neat_four_body(
+        spec: &ExperimentSpec,
+        epochs: [&[PreparedEpoch]; 4],
+        nets: [&mut NeatLanes; 4],
+    ) -> [Vec<EpochOutcome>; 4])
+}
+
+/// How many NEAT networks [`evaluate_neat_batch`] runs side by side on
+/// `isa`: four where AVX-512's 32 registers hold four networks' `tanh`
+/// chains, two where AVX2's 16 would spill them.
+pub fn neat_networks_at_once(isa: Isa) -> usize {
+    match isa {
+        Isa::Avx512 => 4,
+        Isa::Avx2 | Isa::Baseline => 2,
+    }
+}
+
+/// Every NEAT genome of `genomes` through all `prepared` epochs,
+/// [`neat_networks_at_once`] (genome, group of [`LANES`] epochs) at a time
+/// ([`run_neat_four`], [`run_neat_two`]): the
 /// results are bitwise [`evaluate_lockstep`]'s on each genome. `None` when
 /// the experiment's controller is not NEAT or there are no epochs (the
 /// caller then runs [`evaluate_lockstep`] per genome); a genome that does
@@ -1549,6 +1580,23 @@ pub fn evaluate_neat_batch(
     prepared: &[PreparedEpoch],
     genomes: &[Genome],
     isa: Isa,
+) -> Option<Result<Vec<GenomeEval>, (usize, ControllerError)>> {
+    let at_once = neat_networks_at_once(isa);
+    evaluate_neat_batch_with(spec, ctx, lane_ctx, prepared, genomes, isa, at_once)
+}
+
+/// [`evaluate_neat_batch`] with `at_once` networks side by side (4, 2, or 1
+/// for one group at a time; other values run as the largest of these not
+/// above them, and 0 as 1): the results are the same bits for every value,
+/// only the speed differs (what the benches compare).
+pub fn evaluate_neat_batch_with(
+    spec: &ExperimentSpec,
+    ctx: &ControllerContext,
+    lane_ctx: &LaneContext,
+    prepared: &[PreparedEpoch],
+    genomes: &[Genome],
+    isa: Isa,
+    at_once: usize,
 ) -> Option<Result<Vec<GenomeEval>, (usize, ControllerError)>> {
     let ControllerSpec::Neat(n) = &spec.controller else {
         return None;
@@ -1585,15 +1633,33 @@ pub fn evaluate_neat_batch(
     }
     let mut results: Vec<Vec<Vec<EpochOutcome>>> =
         vec![vec![Vec::new(); groups.len()]; genomes.len()];
-    for pair in tasks.chunks_mut(2) {
-        match pair {
+    // Four at a time while four are left (if `at_once` allows), then two,
+    // then one.
+    let mut rest = tasks.as_mut_slice();
+    while !rest.is_empty() {
+        let take = match (at_once, rest.len()) {
+            (4.., 4..) => 4,
+            (2.., 2..) => 2,
+            _ => 1,
+        };
+        let (now, later) = rest.split_at_mut(take);
+        rest = later;
+        match now {
+            [(ga, ca, a), (gb, cb, b), (gc, cc, c), (gd, cd, d)] => {
+                let epochs = [groups[*ca], groups[*cb], groups[*cc], groups[*cd]];
+                let [oa, ob, oc, od] = run_neat_four(spec, epochs, [a, b, c, d], isa);
+                results[*ga][*ca] = oa;
+                results[*gb][*cb] = ob;
+                results[*gc][*cc] = oc;
+                results[*gd][*cd] = od;
+            }
             [(ga, ca, a), (gb, cb, b)] => {
-                let [oa, ob] = run_neat_two(spec, groups[*ca], a, groups[*cb], b, isa);
+                let [oa, ob] = run_neat_two(spec, [groups[*ca], groups[*cb]], [a, b], isa);
                 results[*ga][*ca] = oa;
                 results[*gb][*cb] = ob;
             }
             [(g, c, a)] => results[*g][*c] = run_lanes(spec, groups[*c], a).0,
-            _ => unreachable!("chunks of at most two"),
+            _ => unreachable!("takes of four, two or one"),
         }
     }
     Some(Ok(results
@@ -1950,10 +2016,10 @@ mod tests {
         assert_bitwise(ControllerSpec::Neat(NeatSpec::default()), 8, 1.0, 16);
     }
 
-    /// NEAT batches, two networks at a time, give every genome bitwise the
-    /// reference's result: an odd number of genomes (one task alone), and
-    /// epoch counts that make several groups per genome (a pair of one
-    /// genome's own groups) or a partial group.
+    /// NEAT batches, one, two and four networks at a time, give every
+    /// genome bitwise the reference's result: 7 genomes (a four, a two and
+    /// one alone), and epoch counts that make several groups per genome
+    /// (one genome's own groups side by side) or a partial group.
     fn assert_neat_batch_bitwise(n_genomes: usize, k: u32) {
         let mut spec = ExperimentSpec {
             controller: ControllerSpec::Neat(NeatSpec::default()),
@@ -1978,15 +2044,18 @@ mod tests {
                 Genome::Neat(d)
             })
             .collect();
-        assert_batch_bitwise(&exp, &prepared, &gs, |isa| {
-            evaluate_neat_batch(spec, exp.context(), exp.lane_context(), &prepared, &gs, isa)
-                .expect("a NEAT experiment")
-                .unwrap()
-        });
+        for at_once in [1, 2, 4] {
+            assert_batch_bitwise(&exp, &prepared, &gs, |isa| {
+                let (ctx, lane_ctx) = (exp.context(), exp.lane_context());
+                evaluate_neat_batch_with(spec, ctx, lane_ctx, &prepared, &gs, isa, at_once)
+                    .expect("a NEAT experiment")
+                    .unwrap()
+            });
+        }
     }
 
     #[test]
-    fn neat_batch_two_at_a_time_is_bitwise_the_reference() {
+    fn neat_batch_four_two_and_one_at_a_time_is_bitwise_the_reference() {
         assert_neat_batch_bitwise(7, 16);
     }
 
