@@ -1508,33 +1508,15 @@ fn run_neat_many_body<const M: usize>(
     groups.each_ref().map(|g| g.outcomes(steps))
 }
 
-#[inline(always)]
-fn run_neat_two_body(
-    spec: &ExperimentSpec,
-    epochs: [&[PreparedEpoch]; 2],
-    nets: [&mut NeatLanes; 2],
-) -> [Vec<EpochOutcome>; 2] {
-    run_neat_many_body(spec, epochs, nets)
-}
-
-#[inline(always)]
-fn run_neat_four_body(
-    spec: &ExperimentSpec,
-    epochs: [&[PreparedEpoch]; 4],
-    nets: [&mut NeatLanes; 4],
-) -> [Vec<EpochOutcome>; 4] {
-    run_neat_many_body(spec, epochs, nets)
-}
-
-/// Two NEAT networks side by side ([`run_neat_many_body`]), compiled for
-/// `isa`.
+/// Two NEAT networks side by side ([`run_neat_many_body`], `M` inferred
+/// from the array types), compiled for `isa`.
 fn run_neat_two(
     spec: &ExperimentSpec,
     epochs: [&[PreparedEpoch]; 2],
     nets: [&mut NeatLanes; 2],
     isa: Isa,
 ) -> [Vec<EpochOutcome>; 2] {
-    isa_call!(isa, run_neat_two_body(
+    isa_call!(isa, run_neat_many_body(
         spec: &ExperimentSpec,
         epochs: [&[PreparedEpoch]; 2],
         nets: [&mut NeatLanes; 2],
@@ -1549,7 +1531,7 @@ fn run_neat_four(
     nets: [&mut NeatLanes; 4],
     isa: Isa,
 ) -> [Vec<EpochOutcome>; 4] {
-    isa_call!(isa, run_neat_four_body(
+    isa_call!(isa, run_neat_many_body(
         spec: &ExperimentSpec,
         epochs: [&[PreparedEpoch]; 4],
         nets: [&mut NeatLanes; 4],
