@@ -139,7 +139,9 @@ fn bench_controller_step(c: &mut Criterion) {
 /// One evaluation (`K = 16` epochs of `T = 200` steps) of a stationary genome
 /// through the lockstep lanes (the production path of `evaluate_batch`);
 /// throughput in robot-steps, so criterion's `elem/s` inverted is ns per
-/// step.
+/// step. Each controller with the kernels of every instruction set the CPU
+/// has: the best (no suffix, what a run uses), then `_avx2` and
+/// `_baseline` below it, measured in the same sitting.
 fn bench_lockstep(c: &mut Criterion) {
     use common::lockstep::{build_lanes, evaluate_lockstep, Isa, LaneContext};
     let mut group = c.benchmark_group("lockstep_eval_16x200");
@@ -148,20 +150,35 @@ fn bench_lockstep(c: &mut Criterion) {
         ("mlp", ControllerSpec::Mlp(MlpSpec::default())),
         ("neat50", ControllerSpec::Neat(NeatSpec::default())),
     ];
-    for (name, controller) in cases {
+    let isas: Vec<(&str, Isa)> = Isa::available()
+        .into_iter()
+        .rev()
+        .enumerate()
+        .map(|(i, isa)| {
+            (
+                if i == 0 {
+                    ""
+                } else if isa == Isa::Avx2 {
+                    "_avx2"
+                } else {
+                    "_baseline"
+                },
+                isa,
+            )
+        })
+        .collect();
+    for ((name, controller), (suffix, isa)) in cases
+        .into_iter()
+        .flat_map(|c| isas.iter().map(move |i| (c.clone(), *i)))
+    {
+        let name = format!("{name}{suffix}");
         let (exp, prepared) = experiment(controller);
         let spec = exp.spec();
         let k = spec.epoch.epochs as usize;
         let lane_ctx = LaneContext::new(&spec.controller, exp.context()).expect("valid context");
         let genome = stationary(&spec.controller);
-        let mut ctl = build_lanes(
-            &spec.controller,
-            exp.context(),
-            &lane_ctx,
-            &genome,
-            Isa::detect(),
-        )
-        .expect("the bench genome is valid");
+        let mut ctl = build_lanes(&spec.controller, exp.context(), &lane_ctx, &genome, isa)
+            .expect("the bench genome is valid");
         let out = evaluate_lockstep(spec, &prepared, ctl.as_mut());
         assert!(
             out.outcomes.iter().all(|o| o.collided_at.is_none()),
@@ -170,7 +187,7 @@ fn bench_lockstep(c: &mut Criterion) {
         group.throughput(criterion::Throughput::Elements(
             (k as u64) * u64::from(spec.epoch.steps),
         ));
-        group.bench_function(name, |b| {
+        group.bench_function(&name, |b| {
             b.iter(|| black_box(evaluate_lockstep(spec, &prepared, ctl.as_mut())))
         });
     }

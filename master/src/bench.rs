@@ -29,6 +29,14 @@
 //!   (λ = 19 genomes), and 200 genomes on K = 4 epochs (a quarter of the
 //!   compute per evaluation, as a faster simulator would give).
 //!
+//! With `--rounds N` the single-thread figures above are measured `N`
+//! times, each round all of them in turn, and each figure reported is its
+//! lowest over the rounds (on a shared machine, the round least disturbed
+//! by other load; `evals_per_s_per_core` follows the lowest `us_per_eval`);
+//! the JSON's `range` gives `[lowest, median, highest]` of each (the three
+//! are equal with one round), and `rounds` the count. The farm figures are
+//! measured once, after the rounds.
+//!
 //! Times are CPU time of the measuring thread (`/proc/thread-self/schedstat`
 //! on Linux, wall time elsewhere) so that a loaded machine inflates them
 //! less; the pool and the farm are measured in wall time (they use several
@@ -55,8 +63,14 @@ use crate::optim::{Optimizer, Scored};
 #[derive(Debug, clap::Args)]
 pub struct BenchArgs {
     /// Seconds of measurement per figure (CPU time of the simulation ones).
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
     pub seconds: f64,
+    /// Measure the single-thread figures this many times, in turn, and
+    /// report each one's lowest (the round least disturbed by other load on
+    /// a shared machine), with the lowest, median and highest under
+    /// `range` in the JSON.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub rounds: u32,
     /// Print one JSON object with every figure as the last line.
     #[arg(long)]
     pub json: bool,
@@ -75,6 +89,63 @@ struct SimFigures {
     steps_per_eval: f64,
 }
 
+/// The single-thread figures of one round.
+#[derive(Debug, Clone)]
+struct Round {
+    /// Per controller ([`controllers`]' order): stationary genomes, then
+    /// `σ0` genomes.
+    sim: Vec<(SimFigures, SimFigures)>,
+    cma_us: f64,
+    neat_ms: f64,
+    prepare_us: f64,
+}
+
+/// Measure one round, printing its figures.
+fn round_of(seconds: f64) -> Result<Round> {
+    let mut sim = Vec::new();
+    for (name, controller) in controllers() {
+        let f = simulation(controller.clone(), seconds, stationary)
+            .with_context(|| format!("benchmarking {name}"))?;
+        let g = simulation(controller, seconds / 2.0, genomes)
+            .with_context(|| format!("benchmarking {name}"))?;
+        println!(
+            "  {name:<7} {:>8.1} ns/step  {:>8.1} us/eval  {:>8.0} evals/s/core  (all {:.0} steps/eval simulated); sigma0 genomes: {:.1} us/eval ({:.0} steps/eval before freezing)",
+            f.ns_per_step,
+            f.us_per_eval,
+            1e6 / f.us_per_eval,
+            f.steps_per_eval,
+            g.us_per_eval,
+            g.steps_per_eval
+        );
+        sim.push((f, g));
+    }
+    let cma_us = cma_overhead(seconds.min(2.0))?;
+    println!("cma-es (n = 200): {cma_us:.2} us/eval (ask + tell, CPU)");
+    let neat_ms = neat_generation(seconds.min(4.0))?;
+    println!("neat (population 500): {neat_ms:.2} ms/generation (ask + tell, CPU)");
+    let prepare_us = prepare_epochs(seconds.min(1.0))?;
+    println!("preparing a job's 16 epochs: {prepare_us:.1} us (CPU)");
+    Ok(Round {
+        sim,
+        cma_us,
+        neat_ms,
+        prepare_us,
+    })
+}
+
+/// The lowest, median (the lower of the middle two for an even count) and
+/// highest of `values`, which must not be empty.
+fn spread(values: impl IntoIterator<Item = f64>) -> [f64; 3] {
+    let mut v: Vec<f64> = values.into_iter().collect();
+    v.sort_by(f64::total_cmp);
+    [v[0], v[(v.len() - 1) / 2], v[v.len() - 1]]
+}
+
+/// `[lowest, median, highest]`, rounded, as JSON.
+fn spread_json(s: [f64; 3]) -> serde_json::Value {
+    json!(s.map(round))
+}
+
 /// Run the benchmark and print its figures.
 pub fn run(args: &BenchArgs) -> Result<()> {
     anyhow::ensure!(
@@ -86,45 +157,70 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     println!(
         "simulation: single thread, lockstep lanes ({isa:?}), CPU time per simulated robot-step"
     );
-    let mut ns = serde_json::Map::new();
-    let mut us_eval = serde_json::Map::new();
-    let mut per_core = serde_json::Map::new();
-    let mut us_sigma0 = serde_json::Map::new();
-    for (name, controller) in controllers() {
-        let f = simulation(controller.clone(), args.seconds, stationary)
-            .with_context(|| format!("benchmarking {name}"))?;
-        let g = simulation(controller, args.seconds / 2.0, genomes)
-            .with_context(|| format!("benchmarking {name}"))?;
-        println!(
-            "  {name:<7} {:>8.1} ns/step  {:>8.1} us/eval  {:>8.0} evals/s/core  (all {:.0} steps/eval simulated); sigma0 genomes: {:.1} us/eval ({:.0} steps/eval before freezing)",
-            f.ns_per_step,
-            f.us_per_eval,
-            1e6 / f.us_per_eval,
-            f.steps_per_eval,
-            g.us_per_eval,
-            g.steps_per_eval
-        );
-        ns.insert(name.into(), json!(round(f.ns_per_step)));
-        us_eval.insert(name.into(), json!(round(f.us_per_eval)));
-        per_core.insert(name.into(), json!(round(1e6 / f.us_per_eval)));
-        us_sigma0.insert(name.into(), json!(round(g.us_per_eval)));
+    let mut rounds = Vec::new();
+    for r in 0..args.rounds {
+        if args.rounds > 1 {
+            println!("round {} of {}:", r + 1, args.rounds);
+        }
+        rounds.push(round_of(args.seconds)?);
     }
-    let cma = cma_overhead(args.seconds.min(2.0))?;
-    println!("cma-es (n = 200): {cma:.2} us/eval (ask + tell, CPU)");
-    let neat_ms = neat_generation(args.seconds.min(4.0))?;
-    println!("neat (population 500): {neat_ms:.2} ms/generation (ask + tell, CPU)");
-    let prepare_us = prepare_epochs(args.seconds.min(1.0))?;
-    println!("preparing a job's 16 epochs: {prepare_us:.1} us (CPU)");
+    let names: Vec<&str> = controllers().into_iter().map(|(n, _)| n).collect();
+    type Map = serde_json::Map<String, serde_json::Value>;
+    let (mut ns, mut us_eval, mut per_core, mut us_sigma0) =
+        (Map::new(), Map::new(), Map::new(), Map::new());
+    let (mut ns_r, mut us_eval_r, mut us_sigma0_r) = (Map::new(), Map::new(), Map::new());
+    if args.rounds > 1 {
+        println!(
+            "over {} rounds (lowest, median, highest; the figures reported are the lowest):",
+            args.rounds
+        );
+    }
+    for (c, name) in names.iter().enumerate() {
+        let step = spread(rounds.iter().map(|r| r.sim[c].0.ns_per_step));
+        let eval = spread(rounds.iter().map(|r| r.sim[c].0.us_per_eval));
+        let sigma0 = spread(rounds.iter().map(|r| r.sim[c].1.us_per_eval));
+        if args.rounds > 1 {
+            println!(
+                "  {name:<7} ns/step {:.1}, {:.1}, {:.1}; sigma0 us/eval {:.1}, {:.1}, {:.1}",
+                step[0], step[1], step[2], sigma0[0], sigma0[1], sigma0[2]
+            );
+        }
+        ns.insert((*name).into(), json!(round(step[0])));
+        us_eval.insert((*name).into(), json!(round(eval[0])));
+        per_core.insert((*name).into(), json!(round(1e6 / eval[0])));
+        us_sigma0.insert((*name).into(), json!(round(sigma0[0])));
+        ns_r.insert((*name).into(), spread_json(step));
+        us_eval_r.insert((*name).into(), spread_json(eval));
+        us_sigma0_r.insert((*name).into(), spread_json(sigma0));
+    }
+    let cma = spread(rounds.iter().map(|r| r.cma_us));
+    let neat_ms = spread(rounds.iter().map(|r| r.neat_ms));
+    let prepare = spread(rounds.iter().map(|r| r.prepare_us));
+    if args.rounds > 1 {
+        println!(
+            "  cma-es us/eval {:.2}, {:.2}, {:.2}; neat ms/generation {:.2}, {:.2}, {:.2}; preparing 16 epochs us {:.1}, {:.1}, {:.1}",
+            cma[0], cma[1], cma[2], neat_ms[0], neat_ms[1], neat_ms[2], prepare[0], prepare[1], prepare[2]
+        );
+    }
     let mut out = json!({
         "machine": machine(),
         "isa": format!("{isa:?}"),
+        "rounds": args.rounds,
         "ns_per_step": ns,
         "us_per_eval": us_eval,
         "evals_per_s_per_core": per_core,
         "us_per_eval_sigma0": us_sigma0,
-        "cma_overhead_us_per_eval": round(cma),
-        "neat_ms_per_generation": round(neat_ms),
-        "us_prepare_epochs": round(prepare_us),
+        "cma_overhead_us_per_eval": round(cma[0]),
+        "neat_ms_per_generation": round(neat_ms[0]),
+        "us_prepare_epochs": round(prepare[0]),
+        "range": {
+            "ns_per_step": ns_r,
+            "us_per_eval": us_eval_r,
+            "us_per_eval_sigma0": us_sigma0_r,
+            "cma_overhead_us_per_eval": spread_json(cma),
+            "neat_ms_per_generation": spread_json(neat_ms),
+            "us_prepare_epochs": spread_json(prepare),
+        },
     });
     if !args.cluster.workers.is_empty() {
         let mut local = crate::cli::evaluator(&ClusterArgs {
@@ -517,4 +613,17 @@ fn thread_cpu_ns() -> u64 {
             static START: std::sync::OnceLock<Instant> = std::sync::OnceLock::new();
             START.get_or_init(Instant::now).elapsed().as_nanos() as u64
         })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spread_is_lowest_median_highest_in_any_order() {
+        assert_eq!(spread([3.0]), [3.0, 3.0, 3.0]);
+        assert_eq!(spread([5.0, 1.0, 4.0]), [1.0, 4.0, 5.0]);
+        // An even count takes the lower of the middle two.
+        assert_eq!(spread([2.0, 9.0, 1.0, 7.0]), [1.0, 2.0, 9.0]);
+    }
 }
