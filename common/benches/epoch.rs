@@ -154,17 +154,10 @@ fn bench_lockstep(c: &mut Criterion) {
         .into_iter()
         .rev()
         .enumerate()
-        .map(|(i, isa)| {
-            (
-                if i == 0 {
-                    ""
-                } else if isa == Isa::Avx2 {
-                    "_avx2"
-                } else {
-                    "_baseline"
-                },
-                isa,
-            )
+        .map(|(i, isa)| match (i, isa) {
+            (0, _) => ("", isa),
+            (_, Isa::Avx2) => ("_avx2", isa),
+            _ => ("_baseline", isa),
         })
         .collect();
     for ((name, controller), (suffix, isa)) in cases

@@ -164,34 +164,37 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         }
         rounds.push(round_of(args.seconds)?);
     }
-    let names: Vec<&str> = controllers().into_iter().map(|(n, _)| n).collect();
     type Map = serde_json::Map<String, serde_json::Value>;
-    let (mut ns, mut us_eval, mut per_core, mut us_sigma0) =
-        (Map::new(), Map::new(), Map::new(), Map::new());
-    let (mut ns_r, mut us_eval_r, mut us_sigma0_r) = (Map::new(), Map::new(), Map::new());
+    // One per-controller figure: its lowest per controller, and its range.
+    let per_controller = |figure: fn(&(SimFigures, SimFigures)) -> f64| {
+        let (mut lowest, mut range) = (Map::new(), Map::new());
+        let mut spreads = Vec::new();
+        for (c, (name, _)) in controllers().into_iter().enumerate() {
+            let s = spread(rounds.iter().map(|r| figure(&r.sim[c])));
+            lowest.insert(name.into(), json!(round(s[0])));
+            range.insert(name.into(), spread_json(s));
+            spreads.push((name, s));
+        }
+        (lowest, range, spreads)
+    };
+    let (ns, ns_r, steps) = per_controller(|(f, _)| f.ns_per_step);
+    let (us_eval, us_eval_r, evals) = per_controller(|(f, _)| f.us_per_eval);
+    let (us_sigma0, us_sigma0_r, sigma0) = per_controller(|(_, g)| g.us_per_eval);
+    let per_core: Map = evals
+        .iter()
+        .map(|(name, s)| ((*name).into(), json!(round(1e6 / s[0]))))
+        .collect();
     if args.rounds > 1 {
         println!(
             "over {} rounds (lowest, median, highest; the figures reported are the lowest):",
             args.rounds
         );
-    }
-    for (c, name) in names.iter().enumerate() {
-        let step = spread(rounds.iter().map(|r| r.sim[c].0.ns_per_step));
-        let eval = spread(rounds.iter().map(|r| r.sim[c].0.us_per_eval));
-        let sigma0 = spread(rounds.iter().map(|r| r.sim[c].1.us_per_eval));
-        if args.rounds > 1 {
+        for ((name, step), (_, sigma0)) in steps.iter().zip(&sigma0) {
             println!(
                 "  {name:<7} ns/step {:.1}, {:.1}, {:.1}; sigma0 us/eval {:.1}, {:.1}, {:.1}",
                 step[0], step[1], step[2], sigma0[0], sigma0[1], sigma0[2]
             );
         }
-        ns.insert((*name).into(), json!(round(step[0])));
-        us_eval.insert((*name).into(), json!(round(eval[0])));
-        per_core.insert((*name).into(), json!(round(1e6 / eval[0])));
-        us_sigma0.insert((*name).into(), json!(round(sigma0[0])));
-        ns_r.insert((*name).into(), spread_json(step));
-        us_eval_r.insert((*name).into(), spread_json(eval));
-        us_sigma0_r.insert((*name).into(), spread_json(sigma0));
     }
     let cma = spread(rounds.iter().map(|r| r.cma_us));
     let neat_ms = spread(rounds.iter().map(|r| r.neat_ms));

@@ -97,6 +97,27 @@ fn bench_json_holds_every_figure_with_its_range_over_rounds() {
             && stdout.contains("over 3 rounds"),
         "{stdout}"
     );
+    // The range is that of the three rounds' printed figures (printed to
+    // 0.1 ns), so each round was measured and counted.
+    for c in CONTROLLERS {
+        let mut printed: Vec<f64> = stdout
+            .lines()
+            .filter_map(|l| match l.split_whitespace().collect::<Vec<_>>()[..] {
+                [name, ns, "ns/step", ..] if name == c => ns.parse().ok(),
+                _ => None,
+            })
+            .collect();
+        printed.sort_by(f64::total_cmp);
+        assert_eq!(printed.len(), 3, "{c}: {stdout}");
+        let range = &range["ns_per_step"][c];
+        for (i, p) in printed.iter().enumerate() {
+            let r = positive(&range[i], c);
+            assert!(
+                (r - p).abs() <= 0.05 + 5e-4 * p,
+                "{c}: {range} against {printed:?}"
+            );
+        }
+    }
 }
 
 /// With one round there is no round header, and each range collapses to
