@@ -198,24 +198,38 @@ fn axpy(acc: &mut Lanes, w: f32, x: &Lanes) {
     }
 }
 
-/// [`axpy`] for each of [`ROWS`] accumulators, written out (constant
-/// indices, so the accumulators stay in registers).
+/// `$body` for `$r` = 0, 1, .. up to 7 while `$r < $n`, written out: with
+/// a constant `$n` the compiler keeps each `$r` as a constant index, so
+/// that accumulators indexed by it stay in registers (as a loop, LLVM
+/// vectorised the eight rows of the AVX-512 build across their addresses,
+/// with gathers and scatters).
+macro_rules! unrolled_upto_8 {
+    ($r:ident < $n:expr, $body:block) => {
+        unrolled_upto_8!(@ $r, $n, $body, 0 1 2 3 4 5 6 7)
+    };
+    (@ $r:ident, $n:expr, $body:block, $($k:literal)*) => {
+        $( if $k < $n { let $r: usize = $k; $body } )*
+    };
+}
+
+/// [`axpy`] for each of `R` accumulators, `w[r0 + r]` the weight of
+/// accumulator `r`, written out ([`unrolled_upto_8`]).
 #[inline(always)]
-fn axpy_rows(acc: &mut [Lanes; ROWS], w: &[f32; ROWS], x: [&Lanes; ROWS]) {
-    macro_rules! rows {
-        ($($r:literal)*) => { $( axpy(&mut acc[$r], w[$r], x[$r]); )* };
-    }
-    rows!(0 1 2 3 4 5 6 7);
+fn axpy_rows<const R: usize>(acc: &mut [Lanes; R], w: &[f32; ROWS], r0: usize, x: &Lanes) {
+    unrolled_upto_8!(r < R, {
+        axpy(&mut acc[r], w[r0 + r], x);
+    });
 }
 
 /// `acc[r][l] += p[r][l]` for every row and lane, written out like
 /// [`axpy_rows`].
 #[inline(always)]
-fn add_rows(acc: &mut [Lanes; ROWS], p: [&Lanes; ROWS]) {
-    macro_rules! rows {
-        ($($r:literal)*) => { $( for l in 0..LANES { acc[$r][l] += p[$r][l]; } )* };
-    }
-    rows!(0 1 2 3 4 5 6 7);
+fn add_rows<const R: usize>(acc: &mut [Lanes; R], p: [&Lanes; R]) {
+    unrolled_upto_8!(r < R, {
+        for l in 0..LANES {
+            acc[r][l] += p[r][l];
+        }
+    });
 }
 
 /// `tanh` of every lane.
@@ -228,9 +242,31 @@ fn tanh_lanes(a: &Lanes) -> Lanes {
     out
 }
 
-/// Reservoir rows updated together (independent accumulators, so that the
-/// additions of one row need not wait for each other's latency).
+/// Reservoir rows laid out together in a [`RowGroup`].
 const ROWS: usize = 8;
+
+impl Isa {
+    /// `f32`s in one of the instruction set's vector registers.
+    const fn f32s_per_register(self) -> usize {
+        match self {
+            Isa::Avx512 => 16,
+            Isa::Avx2 => 8,
+            Isa::Baseline => 4,
+        }
+    }
+}
+
+/// Reservoir rows a pass of [`EsnState::update`] sums together, and lanes a
+/// pass of [`EsnState::readout`] covers, for `isa`: eight accumulator
+/// registers either way. Eight independent additions hide the latency of
+/// each (two adders, 3-4 cycles), and eight leave room for the operands in
+/// a file of sixteen registers: with AVX2, eight rows of sixteen lanes were
+/// sixteen `ymm` accumulators, the whole file, and the loops spilled them
+/// to the stack. How the work is split changes no operation on a lane.
+const fn passes(isa: Isa) -> (usize, usize) {
+    let per_register = isa.f32s_per_register();
+    (8 * per_register / LANES, per_register)
+}
 
 /// A group of [`ROWS`] reservoir rows, interleaved: entry `e` of every row
 /// side by side, rows shorter than the group's longest padded with `0 *
@@ -361,22 +397,31 @@ impl EsnTables {
 #[derive(Debug, Clone)]
 struct EsnState<'a> {
     t: &'a EsnTables,
+    /// What the loops are compiled for: it sets how they split their work
+    /// ([`passes`]).
+    isa: Isa,
     /// `x(t)`, [`EsnState::padded`] rows (rows `N..` stay zero).
     x: Vec<Aligned>,
+    /// `x(t)` being made, when `W`'s values are not all `±a` (else empty:
+    /// `x` is updated in place).
     next: Vec<Aligned>,
     /// `[a·x, -(a·x), 0]` when `W`'s values are `±a` (else empty).
     ax: Vec<Aligned>,
 }
 
 impl<'a> EsnState<'a> {
-    fn new(t: &'a EsnTables) -> Self {
+    fn new(t: &'a EsnTables, isa: Isa) -> Self {
         let n = t.n;
         let padded = Self::padded(n);
         debug_assert!(t.cols.iter().flatten().all(|&c| (c as usize) < n));
         Self {
             t,
+            isa,
             x: vec![Aligned::ZERO; padded],
-            next: vec![Aligned::ZERO; padded],
+            next: match t.magnitude {
+                Some(_) => Vec::new(),
+                None => vec![Aligned::ZERO; padded],
+            },
             ax: match t.magnitude {
                 Some(_) => vec![Aligned::ZERO; 2 * n + 1],
                 None => Vec::new(),
@@ -395,6 +440,17 @@ impl<'a> EsnState<'a> {
     /// `x ← tanh(W_in s + W x)` in every lane.
     #[inline(always)]
     fn update(&mut self, sensors: &[Lanes; N_SENSORS]) {
+        match passes(self.isa).0 {
+            8 => self.update_by::<8>(sensors),
+            4 => self.update_by::<4>(sensors),
+            _ => self.update_by::<2>(sensors),
+        }
+    }
+
+    /// [`Self::update`], summing `R` rows of a [`RowGroup`] at a time.
+    #[inline(always)]
+    fn update_by<const R: usize>(&mut self, sensors: &[Lanes; N_SENSORS]) {
+        const { assert!(ROWS.is_multiple_of(R)) };
         let t = self.t;
         if let Some(a) = t.magnitude {
             let n = t.n;
@@ -411,41 +467,25 @@ impl<'a> EsnState<'a> {
                 (p.0, m.0) = (ax, minus);
             }
         }
+        // With `ax` made, the sums no longer read `x(t-1)`: they replace it
+        // in place (one state buffer fewer in the cache, no swap). A
+        // general `W` reads `x(t-1)` throughout, so its sums go to `next`.
+        let in_place = t.magnitude.is_some();
         for g in &t.groups {
-            let mut acc = [[0.0f32; LANES]; ROWS];
-            for (w, s) in g.w_in.iter().zip(sensors) {
-                axpy_rows(&mut acc, w, [s; ROWS]);
-            }
-            let (lo, hi) = (g.start as usize, g.end as usize);
-            if t.magnitude.is_some() {
-                let ax = self.ax.as_slice();
-                for c in &t.signed[lo..hi] {
-                    // SAFETY: `signed` holds indices below `2N + 1`
-                    // (columns are validated below `N` by
-                    // `EsnTables::new`, which built it), and `ax` has
-                    // `2N + 1` rows whenever `magnitude` is set
-                    // (`EsnState::new`); `t` is borrowed immutably for
-                    // `self`'s lifetime.
-                    let ps: [&Lanes; ROWS] =
-                        std::array::from_fn(|r| unsafe { &ax.get_unchecked(c[r] as usize).0 });
-                    add_rows(&mut acc, ps);
-                }
-            } else {
-                let x = self.x.as_slice();
-                for (c, v) in t.cols[lo..hi].iter().zip(&t.vals[lo..hi]) {
-                    // SAFETY: every column is below `N` (validated by
-                    // `EsnTables::new`, which built `cols`), and `x` holds
-                    // at least `N` rows (`EsnState::new`).
-                    let xs: [&Lanes; ROWS] =
-                        std::array::from_fn(|r| unsafe { &x.get_unchecked(c[r] as usize).0 });
-                    axpy_rows(&mut acc, v, xs);
-                }
-            }
-            // The sums first (an unused slot's sum is dropped), then the
-            // `tanh`s below.
-            for (&row, a) in g.rows.iter().zip(&acc) {
-                if let Some(out) = self.next.get_mut(row as usize) {
-                    *out = Aligned(*a);
+            for pass in 0..ROWS / R {
+                let r0 = pass * R;
+                let acc = self.sums::<R>(g, r0, sensors);
+                // The sums first (an unused slot's sum is dropped), then
+                // the `tanh`s below.
+                let out = if in_place {
+                    &mut self.x
+                } else {
+                    &mut self.next
+                };
+                for (&row, a) in g.rows[r0..r0 + R].iter().zip(&acc) {
+                    if let Some(out) = out.get_mut(row as usize) {
+                        *out = Aligned(*a);
+                    }
                 }
             }
         }
@@ -453,10 +493,58 @@ impl<'a> EsnState<'a> {
         // eight sums, its constants and chains outgrew AVX2's sixteen
         // registers and spilled to the stack; rows are independent, so the
         // CPU still overlaps them.
-        for v in &mut self.next[..t.n] {
+        let out = if in_place {
+            &mut self.x
+        } else {
+            &mut self.next
+        };
+        for v in &mut out[..t.n] {
             v.0 = tanh_lanes(&v.0);
         }
-        std::mem::swap(&mut self.x, &mut self.next);
+        if !in_place {
+            std::mem::swap(&mut self.x, &mut self.next);
+        }
+    }
+
+    /// `W_in s + W x` of rows `r0..r0 + R` of `g`, before their `tanh`.
+    #[inline(always)]
+    fn sums<const R: usize>(
+        &self,
+        g: &RowGroup,
+        r0: usize,
+        sensors: &[Lanes; N_SENSORS],
+    ) -> [Lanes; R] {
+        let t = self.t;
+        let mut acc = [[0.0f32; LANES]; R];
+        for (w, s) in g.w_in.iter().zip(sensors) {
+            axpy_rows(&mut acc, w, r0, s);
+        }
+        let (lo, hi) = (g.start as usize, g.end as usize);
+        if t.magnitude.is_some() {
+            let ax = self.ax.as_slice();
+            for c in &t.signed[lo..hi] {
+                // SAFETY: `signed` holds indices below `2N + 1` (columns
+                // are validated below `N` by `EsnTables::new`, which built
+                // it), and `ax` has `2N + 1` rows whenever `magnitude` is
+                // set (`EsnState::new`); `t` is borrowed immutably for
+                // `self`'s lifetime.
+                let ps: [&Lanes; R] =
+                    std::array::from_fn(|r| unsafe { &ax.get_unchecked(c[r0 + r] as usize).0 });
+                add_rows(&mut acc, ps);
+            }
+        } else {
+            let x = self.x.as_slice();
+            for (c, v) in t.cols[lo..hi].iter().zip(&t.vals[lo..hi]) {
+                for (r, a) in acc.iter_mut().enumerate() {
+                    // SAFETY: every column is below `N` (validated by
+                    // `EsnTables::new`, which built `cols`), and `x` holds
+                    // at least `N` rows (`EsnState::new`).
+                    let xc = unsafe { &x.get_unchecked(c[r0 + r] as usize).0 };
+                    axpy(a, v[r0 + r], xc);
+                }
+            }
+        }
+        acc
     }
 
     /// `p[j % 8] += w_j x_j` in `j` order, eight at a time, then the
@@ -464,23 +552,35 @@ impl<'a> EsnState<'a> {
     /// one output (one `f32` for every lane, or one per lane).
     #[inline(always)]
     fn readout<W: LaneWeight>(&self, w: &[W]) -> Lanes {
-        let mut p = [[0.0f32; LANES]; 8];
-        for (w, x) in w.chunks_exact(8).zip(self.x.chunks_exact(8)) {
-            // Constant row indices, so that `p` stays in registers.
-            macro_rules! rows {
-                ($($r:literal)*) => { $(
-                    let wr = w[$r].lanes();
-                    for l in 0..LANES {
-                        p[$r][l] += wr[l] * x[$r].0[l];
-                    }
-                )* };
-            }
-            rows!(0 1 2 3 4 5 6 7);
+        match passes(self.isa).1 {
+            16 => self.readout_by::<W, 16>(w),
+            8 => self.readout_by::<W, 8>(w),
+            _ => self.readout_by::<W, 4>(w),
         }
+    }
+
+    /// [`Self::readout`], `H` lanes at a time.
+    #[inline(always)]
+    fn readout_by<W: LaneWeight, const H: usize>(&self, w: &[W]) -> Lanes {
+        const { assert!(LANES.is_multiple_of(H)) };
         let mut acc = [0.0f32; LANES];
-        for l in 0..LANES {
-            acc[l] = ((p[0][l] + p[1][l]) + (p[2][l] + p[3][l]))
-                + ((p[4][l] + p[5][l]) + (p[6][l] + p[7][l]));
+        for l0 in (0..LANES).step_by(H) {
+            let mut p = [[0.0f32; H]; 8];
+            for (w, x) in w.chunks_exact(8).zip(self.x.chunks_exact(8)) {
+                // Constant row indices, so that `p` stays in registers.
+                macro_rules! rows {
+                    ($($r:literal)*) => { $(
+                        for l in 0..H {
+                            p[$r][l] += w[$r].lane(l0 + l) * x[$r].0[l0 + l];
+                        }
+                    )* };
+                }
+                rows!(0 1 2 3 4 5 6 7);
+            }
+            for l in 0..H {
+                acc[l0 + l] = ((p[0][l] + p[1][l]) + (p[2][l] + p[3][l]))
+                    + ((p[4][l] + p[5][l]) + (p[6][l] + p[7][l]));
+            }
         }
         acc
     }
@@ -488,20 +588,21 @@ impl<'a> EsnState<'a> {
 
 /// A readout weight as a lane vector.
 trait LaneWeight {
-    fn lanes(&self) -> Lanes;
+    /// The weight of lane `l`.
+    fn lane(&self, l: usize) -> f32;
 }
 
 impl LaneWeight for f32 {
     #[inline(always)]
-    fn lanes(&self) -> Lanes {
-        [*self; LANES]
+    fn lane(&self, _l: usize) -> f32 {
+        *self
     }
 }
 
 impl LaneWeight for Aligned {
     #[inline(always)]
-    fn lanes(&self) -> Lanes {
-        self.0
+    fn lane(&self, l: usize) -> f32 {
+        self.0[l]
     }
 }
 
@@ -560,7 +661,7 @@ impl<'a> EsnLanes<'a> {
     /// [`crate::controller::esn`]), checking its length and values.
     pub fn new(t: &'a EsnTables, genome: &[f64], isa: Isa) -> Result<Self, ControllerError> {
         Ok(Self {
-            state: EsnState::new(t),
+            state: EsnState::new(t, isa),
             readout: EsnReadout::new(t, genome)?,
             isa,
         })
@@ -614,8 +715,24 @@ impl LaneController for EsnLanes<'_> {
         _live: &[bool; LANES],
         wheels: &mut [Lanes; N_WHEELS],
     ) {
-        let isa = self.isa;
-        dispatch!(isa, || self.step_body(sensors, wheels));
+        /// [`EsnLanes::step_body`] as a named function for [`isa_call!`]:
+        /// with the reservoir update's three splits ([`passes`]) inlined
+        /// into it, [`dispatch!`]'s closure outgrew the inliner and ran
+        /// compiled for the baseline.
+        #[inline(always)]
+        fn body(
+            esn: &mut EsnLanes<'_>,
+            sensors: &[Lanes; N_SENSORS],
+            wheels: &mut [Lanes; N_WHEELS],
+        ) {
+            esn.step_body(sensors, wheels)
+        }
+        let (isa, esn) = (self.isa, self);
+        isa_call!(isa, body(
+            esn: &mut EsnLanes<'_>,
+            sensors: &[Lanes; N_SENSORS],
+            wheels: &mut [Lanes; N_WHEELS],
+        ) -> ())
     }
 
     fn isa(&self) -> Isa {
@@ -640,10 +757,10 @@ struct EsnPool<'a> {
 }
 
 impl<'a> EsnPool<'a> {
-    fn new(t: &'a EsnTables) -> Self {
+    fn new(t: &'a EsnTables, isa: Isa) -> Self {
         let padded = EsnState::padded(t.n);
         Self {
-            state: EsnState::new(t),
+            state: EsnState::new(t, isa),
             w: vec![Aligned::ZERO; N_WHEELS * padded],
             wd: vec![
                 Aligned::ZERO;
@@ -913,7 +1030,7 @@ pub fn evaluate_esn_batch(
         Ok(r) => r,
         Err(e) => return Some(Err(e)),
     };
-    let mut pool = EsnPool::new(t);
+    let mut pool = EsnPool::new(t, isa);
     let outcomes = run_pooled(spec, prepared, &mut pool, &readouts, isa);
     Some(Ok(outcomes
         .chunks_exact(prepared.len())
