@@ -1901,6 +1901,63 @@ mod tests {
         assert_bitwise(c, 8, 0.5, 21);
     }
 
+    /// Every split of the reservoir update (8, 4 or 2 rows a pass) and of
+    /// the readout (16, 8 or 4 lanes a pass) gives the same bits, for `±a`
+    /// and general reservoirs: each instruction set's split is checked on
+    /// any CPU, not only on one that has the instruction set.
+    #[test]
+    fn every_split_of_the_esn_update_and_readout_gives_the_same_bits() {
+        use rand::{Rng, SeedableRng};
+        let exp = Experiment::new(ExperimentSpec::default(), 11).unwrap();
+        let ControllerSpec::Esn(esn) = exp.spec().controller.clone() else {
+            unreachable!("the default controller is the ESN")
+        };
+        let ControllerContext::Esn(r) = exp.context() else {
+            unreachable!("an ESN experiment has a reservoir")
+        };
+        let mut general = r.clone();
+        for (k, e) in general.w.iter_mut().enumerate() {
+            e.2 *= 1.0 + 0.25 * (k % 3) as f64;
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for reservoir in [r, &general] {
+            let t = EsnTables::new(&esn, reservoir).unwrap();
+            let mut s = [0, 1, 2].map(|_| EsnState::new(&t, Isa::Baseline));
+            let w: Vec<f32> = (0..s[0].x.len())
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            for step in 0..60 {
+                let sensors: [Lanes; N_SENSORS] = std::array::from_fn(|_| {
+                    std::array::from_fn(|_| {
+                        if rng.random_bool(0.3) {
+                            0.0
+                        } else {
+                            rng.random_range(0.0..1.0)
+                        }
+                    })
+                });
+                s[0].update_by::<8>(&sensors);
+                s[1].update_by::<4>(&sensors);
+                s[2].update_by::<2>(&sensors);
+                let bits = |st: &EsnState| -> Vec<u32> {
+                    st.x.iter().flat_map(|v| v.0.map(f32::to_bits)).collect()
+                };
+                assert_eq!(bits(&s[0]), bits(&s[1]), "step {step}, 4 rows a pass");
+                assert_eq!(bits(&s[0]), bits(&s[2]), "step {step}, 2 rows a pass");
+                let out = [
+                    s[0].readout_by::<f32, 16>(&w),
+                    s[0].readout_by::<f32, 8>(&w),
+                    s[0].readout_by::<f32, 4>(&w),
+                ]
+                .map(|o| o.map(f32::to_bits));
+                assert_eq!(out[0], out[1], "step {step}, 8 lanes a pass");
+                assert_eq!(out[0], out[2], "step {step}, 4 lanes a pass");
+            }
+            // The state moved away from zero (the comparison is not of zeros).
+            assert!(s[0].x.iter().any(|v| v.0.iter().any(|&x| x.abs() > 0.1)));
+        }
+    }
+
     #[test]
     fn lockstep_esn_takes_the_products_once_per_column_only_for_plus_minus_a_reservoirs() {
         let exp = Experiment::new(ExperimentSpec::default(), 11).unwrap();
