@@ -467,21 +467,17 @@ impl<'a> EsnState<'a> {
                 (p.0, m.0) = (ax, minus);
             }
         }
-        // With `ax` made, the sums no longer read `x(t-1)`: they replace it
-        // in place (one state buffer fewer in the cache, no swap). A
-        // general `W` reads `x(t-1)` throughout, so its sums go to `next`.
-        let in_place = t.magnitude.is_some();
         for g in &t.groups {
             for pass in 0..ROWS / R {
                 let r0 = pass * R;
+                if g.rows[r0] == u32::MAX {
+                    // A group's rows fill its slots in order: none left.
+                    break;
+                }
                 let acc = self.sums::<R>(g, r0, sensors);
                 // The sums first (an unused slot's sum is dropped), then
                 // the `tanh`s below.
-                let out = if in_place {
-                    &mut self.x
-                } else {
-                    &mut self.next
-                };
+                let out = self.sums_out();
                 for (&row, a) in g.rows[r0..r0 + R].iter().zip(&acc) {
                     if let Some(out) = out.get_mut(row as usize) {
                         *out = Aligned(*a);
@@ -493,16 +489,24 @@ impl<'a> EsnState<'a> {
         // eight sums, its constants and chains outgrew AVX2's sixteen
         // registers and spilled to the stack; rows are independent, so the
         // CPU still overlaps them.
-        let out = if in_place {
+        for v in &mut self.sums_out()[..t.n] {
+            v.0 = tanh_lanes(&v.0);
+        }
+        if !self.next.is_empty() {
+            std::mem::swap(&mut self.x, &mut self.next);
+        }
+    }
+
+    /// Where [`Self::update`] writes `x(t)`: in place when `W`'s values are
+    /// `±a` (once `ax` is made the sums no longer read `x(t-1)`; one state
+    /// buffer fewer in the cache, no swap), else `next`, since a general
+    /// `W`'s sums read `x(t-1)` throughout.
+    #[inline(always)]
+    fn sums_out(&mut self) -> &mut Vec<Aligned> {
+        if self.next.is_empty() {
             &mut self.x
         } else {
             &mut self.next
-        };
-        for v in &mut out[..t.n] {
-            v.0 = tanh_lanes(&v.0);
-        }
-        if !in_place {
-            std::mem::swap(&mut self.x, &mut self.next);
         }
     }
 
@@ -535,13 +539,13 @@ impl<'a> EsnState<'a> {
         } else {
             let x = self.x.as_slice();
             for (c, v) in t.cols[lo..hi].iter().zip(&t.vals[lo..hi]) {
-                for (r, a) in acc.iter_mut().enumerate() {
+                unrolled_upto_8!(r < R, {
                     // SAFETY: every column is below `N` (validated by
                     // `EsnTables::new`, which built `cols`), and `x` holds
                     // at least `N` rows (`EsnState::new`).
                     let xc = unsafe { &x.get_unchecked(c[r0 + r] as usize).0 };
-                    axpy(a, v[r0 + r], xc);
-                }
+                    axpy(&mut acc[r], v[r0 + r], xc);
+                });
             }
         }
         acc
@@ -653,7 +657,6 @@ impl EsnReadout {
 pub struct EsnLanes<'a> {
     state: EsnState<'a>,
     readout: EsnReadout,
-    isa: Isa,
 }
 
 impl<'a> EsnLanes<'a> {
@@ -663,7 +666,6 @@ impl<'a> EsnLanes<'a> {
         Ok(Self {
             state: EsnState::new(t, isa),
             readout: EsnReadout::new(t, genome)?,
-            isa,
         })
     }
 
@@ -727,7 +729,7 @@ impl LaneController for EsnLanes<'_> {
         ) {
             esn.step_body(sensors, wheels)
         }
-        let (isa, esn) = (self.isa, self);
+        let (isa, esn) = (self.state.isa, self);
         isa_call!(isa, body(
             esn: &mut EsnLanes<'_>,
             sensors: &[Lanes; N_SENSORS],
@@ -736,7 +738,7 @@ impl LaneController for EsnLanes<'_> {
     }
 
     fn isa(&self) -> Isa {
-        self.isa
+        self.state.isa
     }
 }
 
