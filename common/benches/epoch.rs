@@ -15,7 +15,7 @@ use std::hint::black_box;
 
 use common::controller::esn::EsnSpec;
 use common::controller::mlp::MlpSpec;
-use common::controller::neat::{random_desc, NeatSpec};
+use common::controller::neat::{random_desc, NeatController, NeatSpec};
 use common::controller::{build, Controller, ControllerSpec};
 use common::epoch::{epochs, run_epoch, PreparedEpoch};
 use common::noise::EpochNoise;
@@ -356,8 +356,27 @@ fn bench_prepare(c: &mut Criterion) {
     group.finish();
 }
 
+/// Compiling a NEAT genome into its network (validation, the depth-first
+/// search and the update order) and into its lane form: done once per
+/// genome per evaluation, before any step.
+fn bench_neat_build(c: &mut Criterion) {
+    use common::lockstep::{Isa, NeatLanes};
+    let spec = NeatSpec::default();
+    let desc = random_desc(50, 5, 7);
+    let mut group = c.benchmark_group("neat_build");
+    group.bench_function("neat50", |b| {
+        b.iter(|| black_box(NeatController::new(&spec, black_box(&desc)).expect("valid genome")))
+    });
+    group.bench_function("neat50_lanes", |b| {
+        let controller = NeatController::new(&spec, &desc).expect("valid genome");
+        b.iter(|| black_box(NeatLanes::new(black_box(&controller), Isa::detect())))
+    });
+    group.finish();
+}
+
 criterion_group!(
     benches,
+    bench_neat_build,
     bench_prepare,
     bench_neat_batch,
     bench_esn_batch,

@@ -22,7 +22,8 @@
 //! The `i`-th input node in ascending id order reads input `i`; outputs are
 //! likewise taken in ascending id order. A bias node reads 1.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
 
 use serde::{Deserialize, Serialize};
 
@@ -150,15 +151,396 @@ pub fn steepened_sigmoid(z: f32) -> f32 {
     0.5 + 0.5 * crate::controller::tanh::tanh(2.45 * z)
 }
 
+/// The nodes' ids and their dense indices (ranks in ascending id order):
+/// a table indexed by id when the ids are small (as NEAT's are), else the
+/// sorted ids, searched.
+enum NodeIds {
+    Table(Vec<u32>),
+    Sorted(Vec<u32>),
+}
+
+impl NodeIds {
+    /// The ids of `desc`'s nodes and each dense index's kind; the first node
+    /// (in `desc` order) repeating an earlier id is refused.
+    fn new(desc: &NeatNetworkDesc) -> Result<(Self, Vec<NeatNodeKind>), NetError> {
+        let nodes = &desc.nodes;
+        let max_id = nodes.iter().map(|n| n.id as usize).max().unwrap_or(0);
+        if max_id < 8 * nodes.len() + 1024 {
+            // table[id]: the node's position in `desc`, then its rank.
+            let mut table = vec![u32::MAX; max_id + 1];
+            for (at, node) in nodes.iter().enumerate() {
+                if table[node.id as usize] != u32::MAX {
+                    return Err(NetError::DuplicateNode(node.id));
+                }
+                table[node.id as usize] = at as u32;
+            }
+            let mut kinds = Vec::with_capacity(nodes.len());
+            for slot in table.iter_mut().filter(|s| **s != u32::MAX) {
+                kinds.push(nodes[*slot as usize].kind);
+                *slot = kinds.len() as u32 - 1;
+            }
+            return Ok((Self::Table(table), kinds));
+        }
+        let mut ids: Vec<(u32, u32)> = (nodes.iter().enumerate())
+            .map(|(at, node)| (node.id, at as u32))
+            .collect();
+        ids.sort_unstable();
+        // Of the nodes repeating an earlier id, the first in `desc` order.
+        let repeat = (ids.windows(2))
+            .filter(|w| w[0].0 == w[1].0)
+            .min_by_key(|w| w[1].1);
+        if let Some(w) = repeat {
+            return Err(NetError::DuplicateNode(w[1].0));
+        }
+        let kinds = (ids.iter())
+            .map(|&(_, at)| nodes[at as usize].kind)
+            .collect();
+        Ok((
+            Self::Sorted(ids.into_iter().map(|(id, _)| id).collect()),
+            kinds,
+        ))
+    }
+
+    /// The dense index of node `id`, if there is one.
+    #[inline]
+    fn index(&self, id: u32) -> Option<u32> {
+        match self {
+            Self::Table(t) => t.get(id as usize).copied().filter(|&i| i != u32::MAX),
+            Self::Sorted(ids) => ids.binary_search(&id).ok().map(|i| i as u32),
+        }
+    }
+}
+
+/// The (from, to) pairs of dense indices joined by a link so far: a bit per
+/// pair when there are few nodes, else a set.
+enum Joined {
+    Bits { n: usize, bits: Vec<u64> },
+    Set(std::collections::HashSet<(u32, u32)>),
+}
+
+impl Joined {
+    /// Networks of up to this many nodes keep a bit per pair (128 KiB).
+    const MAX_BITS_NODES: usize = 1024;
+
+    fn new(n: usize) -> Self {
+        if n <= Self::MAX_BITS_NODES {
+            Self::Bits {
+                n,
+                bits: vec![0; (n * n).div_ceil(64)],
+            }
+        } else {
+            Self::Set(Default::default())
+        }
+    }
+
+    /// Record `(from, to)`; false if it was recorded before.
+    #[inline]
+    fn insert(&mut self, from: u32, to: u32) -> bool {
+        match self {
+            Self::Bits { n, bits } => {
+                let k = from as usize * *n + to as usize;
+                let (word, bit) = (k / 64, 1u64 << (k % 64));
+                let new = bits[word] & bit == 0;
+                bits[word] |= bit;
+                new
+            }
+            Self::Set(set) => set.insert((from, to)),
+        }
+    }
+}
+
+/// Where each of `n` buckets starts when items go to the buckets `keys`
+/// yields (a counting sort's offsets; `n + 1` entries, the last the total).
+fn bucket_starts(n: usize, keys: impl Iterator<Item = u32>) -> Vec<usize> {
+    let mut at = vec![0usize; n + 1];
+    for k in keys {
+        at[k as usize + 1] += 1;
+    }
+    for v in 0..n {
+        at[v + 1] += at[v];
+    }
+    at
+}
+
 impl NeatNetwork {
     /// Validate `desc` (ids, references, weights, sizes, input and output
     /// counts) and compile it.
+    ///
+    /// The errors are reported as a scan in order would find them: the
+    /// first node repeating an earlier id, then the counts, then the first
+    /// link (in link order) that dangles, has a non-finite weight, ends at
+    /// an input or repeats an earlier link's `(from, to)`. Compiling works
+    /// on sorted arrays (no maps, one allocation per table), since each
+    /// genome is compiled once per evaluation; a test checks it against a
+    /// plain map-based version, networks and errors alike.
     pub fn from_desc(
         desc: &NeatNetworkDesc,
         n_inputs: usize,
         n_outputs: usize,
         limits: &NeatLimits,
     ) -> Result<Self, NetError> {
+        if desc.nodes.len() > limits.max_nodes {
+            return Err(NetError::TooManyNodes {
+                got: desc.nodes.len(),
+                cap: limits.max_nodes,
+            });
+        }
+        if desc.links.len() > limits.max_links {
+            return Err(NetError::TooManyLinks {
+                got: desc.links.len(),
+                cap: limits.max_links,
+            });
+        }
+        // Dense indices in ascending id order.
+        let (ids, kinds) = NodeIds::new(desc)?;
+        let of_kind = |k: NeatNodeKind| -> Vec<u32> {
+            (0..kinds.len() as u32)
+                .filter(|&i| kinds[i as usize] == k)
+                .collect()
+        };
+        let inputs = of_kind(NeatNodeKind::Input);
+        let outputs = of_kind(NeatNodeKind::Output);
+        let biases = of_kind(NeatNodeKind::Bias);
+        if inputs.len() != n_inputs {
+            return Err(NetError::WrongInputs {
+                got: inputs.len(),
+                expected: n_inputs,
+            });
+        }
+        if outputs.len() != n_outputs {
+            return Err(NetError::WrongOutputs {
+                got: outputs.len(),
+                expected: n_outputs,
+            });
+        }
+        if biases.len() > 1 {
+            return Err(NetError::TooManyBias(biases.len()));
+        }
+        let n = kinds.len();
+
+        // Enabled links, validated.
+        let mut joined = Joined::new(n);
+        let mut enabled: Vec<(u32, u32, f32, usize)> = Vec::with_capacity(desc.links.len());
+        for (i, link) in desc.links.iter().enumerate() {
+            let from = ids.index(link.from).ok_or(NetError::DanglingLink {
+                index: i,
+                node: link.from,
+            })?;
+            let to = ids.index(link.to).ok_or(NetError::DanglingLink {
+                index: i,
+                node: link.to,
+            })?;
+            if !link.weight.is_finite() {
+                return Err(NetError::NonFiniteWeight {
+                    index: i,
+                    weight: link.weight,
+                });
+            }
+            if matches!(kinds[to as usize], NeatNodeKind::Input | NeatNodeKind::Bias) {
+                return Err(NetError::LinkIntoInput {
+                    index: i,
+                    node: link.to,
+                });
+            }
+            if !joined.insert(from, to) {
+                let first = (desc.links[..i].iter())
+                    .position(|l| (l.from, l.to) == (link.from, link.to))
+                    .expect("a pair joined before was joined by an earlier link");
+                return Err(NetError::DuplicateLink {
+                    first,
+                    second: i,
+                    from: link.from,
+                    to: link.to,
+                });
+            }
+            if link.enabled {
+                enabled.push((from, to, link.weight as f32, i));
+            }
+        }
+        // Each node's outgoing links as (target, enabled link), ascending:
+        // `out[out_at[v]..out_at[v + 1]]`.
+        let out_at = bucket_starts(n, enabled.iter().map(|e| e.0));
+        let mut out = vec![(0u32, 0usize); enabled.len()];
+        let mut fill = out_at.clone();
+        for (k, &(from, to, _, _)) in enabled.iter().enumerate() {
+            out[fill[from as usize]] = (to, k);
+            fill[from as usize] += 1;
+        }
+        for v in 0..n {
+            out[out_at[v]..out_at[v + 1]].sort_unstable();
+        }
+
+        // Depth-first search classifying back edges (iterative: no recursion
+        // limit on deep genomes).
+        let mut back = vec![false; enabled.len()];
+        let mut state = vec![0u8; n]; // 0 new, 1 on stack, 2 done
+        let roots = (inputs.iter().chain(biases.iter()).copied()).chain(0..n as u32);
+        let mut stack: Vec<(u32, usize)> = Vec::new();
+        for root in roots {
+            if state[root as usize] != 0 {
+                continue;
+            }
+            stack.push((root, out_at[root as usize]));
+            state[root as usize] = 1;
+            while let Some(&mut (node, ref mut next)) = stack.last_mut() {
+                if *next < out_at[node as usize + 1] {
+                    let (to, link) = out[*next];
+                    *next += 1;
+                    match state[to as usize] {
+                        0 => {
+                            state[to as usize] = 1;
+                            stack.push((to, out_at[to as usize]));
+                        }
+                        1 => back[link] = true,
+                        _ => {}
+                    }
+                } else {
+                    state[node as usize] = 2;
+                    stack.pop();
+                }
+            }
+        }
+
+        // Kahn's algorithm over forward links, smallest index first.
+        let mut indegree = vec![0usize; n];
+        for (k, &(_, to, _, _)) in enabled.iter().enumerate() {
+            if !back[k] {
+                indegree[to as usize] += 1;
+            }
+        }
+        let mut ready: BinaryHeap<Reverse<u32>> = (0..n as u32)
+            .filter(|&i| indegree[i as usize] == 0)
+            .map(Reverse)
+            .collect();
+        let mut topo = Vec::with_capacity(n);
+        while let Some(Reverse(node)) = ready.pop() {
+            topo.push(node);
+            for &(to, link) in &out[out_at[node as usize]..out_at[node as usize + 1]] {
+                if !back[link] {
+                    indegree[to as usize] -= 1;
+                    if indegree[to as usize] == 0 {
+                        ready.push(Reverse(to));
+                    }
+                }
+            }
+        }
+        debug_assert_eq!(topo.len(), n, "forward links form a DAG");
+
+        // Each node's incoming links in link order: `into[into_at[v]..]`.
+        let into_at = bucket_starts(n, enabled.iter().map(|e| e.1));
+        let mut into = vec![(0u32, 0.0f32); enabled.len()];
+        let mut fill = into_at.clone();
+        for &(from, to, w, _) in &enabled {
+            into[fill[to as usize]] = (from, w);
+            fill[to as usize] += 1;
+        }
+        let order: Vec<u32> = topo
+            .into_iter()
+            .filter(|&i| {
+                matches!(
+                    kinds[i as usize],
+                    NeatNodeKind::Hidden | NeatNodeKind::Output
+                )
+            })
+            .collect();
+        let mut incoming = Vec::with_capacity(order.len() + 1);
+        let mut sources = Vec::with_capacity(enabled.len());
+        let mut weights = Vec::with_capacity(enabled.len());
+        incoming.push(0);
+        for &node in &order {
+            for &(from, w) in &into[into_at[node as usize]..into_at[node as usize + 1]] {
+                sources.push(from);
+                weights.push(w);
+            }
+            incoming.push(sources.len() as u32);
+        }
+        let hidden = kinds.iter().filter(|k| **k == NeatNodeKind::Hidden).count();
+        Ok(Self {
+            inputs,
+            bias: biases.first().copied(),
+            outputs,
+            order,
+            incoming,
+            sources,
+            weights,
+            values: vec![0.0; n],
+            hidden,
+        })
+    }
+
+    /// Zero every node's value (the state at the start of an epoch).
+    pub fn reset(&mut self) {
+        self.values.iter_mut().for_each(|v| *v = 0.0);
+    }
+
+    /// One update step: read `inputs`, update every node once, write the
+    /// outputs (each in `[0, 1]`).
+    pub fn step(&mut self, inputs: &[f32], outputs: &mut [f32]) {
+        debug_assert_eq!(inputs.len(), self.inputs.len());
+        debug_assert_eq!(outputs.len(), self.outputs.len());
+        for (&node, &x) in self.inputs.iter().zip(inputs) {
+            self.values[node as usize] = x;
+        }
+        if let Some(b) = self.bias {
+            self.values[b as usize] = 1.0;
+        }
+        for (k, &node) in self.order.iter().enumerate() {
+            let (lo, hi) = (self.incoming[k] as usize, self.incoming[k + 1] as usize);
+            let mut z = 0.0f32;
+            for j in lo..hi {
+                z += self.weights[j] * self.values[self.sources[j] as usize];
+            }
+            self.values[node as usize] = steepened_sigmoid(z);
+        }
+        for (o, &node) in outputs.iter_mut().zip(&self.outputs) {
+            *o = self.values[node as usize];
+        }
+    }
+
+    /// The compiled form, for the lane kernels: (dense index of each
+    /// input, of the bias node, of each output; the non-input nodes in
+    /// update order; `incoming[k]..incoming[k+1]` indexing `sources` and
+    /// `weights` for `order[k]`; the number of nodes). [`Self::step`] is
+    /// exactly: inputs and bias written, then each node of `order` set to
+    /// [`steepened_sigmoid`] of `Σ weights[j] * values[sources[j]]` summed
+    /// from `0.0` in `j` order.
+    pub fn plan(&self) -> NeatPlan<'_> {
+        NeatPlan {
+            inputs: &self.inputs,
+            bias: self.bias,
+            outputs: &self.outputs,
+            order: &self.order,
+            incoming: &self.incoming,
+            sources: &self.sources,
+            weights: &self.weights,
+            nodes: self.values.len(),
+        }
+    }
+
+    /// Number of hidden nodes.
+    pub fn hidden_nodes(&self) -> usize {
+        self.hidden
+    }
+
+    /// Number of enabled links.
+    pub fn enabled_links(&self) -> usize {
+        self.weights.len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::{BTreeMap, BTreeSet};
+
+    /// The compiler as first written, with maps and a set: what
+    /// [`NeatNetwork::from_desc`] must agree with.
+    fn reference(
+        desc: &NeatNetworkDesc,
+        n_inputs: usize,
+        n_outputs: usize,
+        limits: &NeatLimits,
+    ) -> Result<NeatNetwork, NetError> {
         if desc.nodes.len() > limits.max_nodes {
             return Err(NetError::TooManyNodes {
                 got: desc.nodes.len(),
@@ -335,7 +717,7 @@ impl NeatNetwork {
             incoming.push(sources.len() as u32);
         }
         let hidden = kinds.iter().filter(|k| **k == NeatNodeKind::Hidden).count();
-        Ok(Self {
+        Ok(NeatNetwork {
             inputs,
             bias: biases.first().copied(),
             outputs,
@@ -347,70 +729,6 @@ impl NeatNetwork {
             hidden,
         })
     }
-
-    /// Zero every node's value (the state at the start of an epoch).
-    pub fn reset(&mut self) {
-        self.values.iter_mut().for_each(|v| *v = 0.0);
-    }
-
-    /// One update step: read `inputs`, update every node once, write the
-    /// outputs (each in `[0, 1]`).
-    pub fn step(&mut self, inputs: &[f32], outputs: &mut [f32]) {
-        debug_assert_eq!(inputs.len(), self.inputs.len());
-        debug_assert_eq!(outputs.len(), self.outputs.len());
-        for (&node, &x) in self.inputs.iter().zip(inputs) {
-            self.values[node as usize] = x;
-        }
-        if let Some(b) = self.bias {
-            self.values[b as usize] = 1.0;
-        }
-        for (k, &node) in self.order.iter().enumerate() {
-            let (lo, hi) = (self.incoming[k] as usize, self.incoming[k + 1] as usize);
-            let mut z = 0.0f32;
-            for j in lo..hi {
-                z += self.weights[j] * self.values[self.sources[j] as usize];
-            }
-            self.values[node as usize] = steepened_sigmoid(z);
-        }
-        for (o, &node) in outputs.iter_mut().zip(&self.outputs) {
-            *o = self.values[node as usize];
-        }
-    }
-
-    /// The compiled form, for the lane kernels: (dense index of each
-    /// input, of the bias node, of each output; the non-input nodes in
-    /// update order; `incoming[k]..incoming[k+1]` indexing `sources` and
-    /// `weights` for `order[k]`; the number of nodes). [`Self::step`] is
-    /// exactly: inputs and bias written, then each node of `order` set to
-    /// [`steepened_sigmoid`] of `Σ weights[j] * values[sources[j]]` summed
-    /// from `0.0` in `j` order.
-    pub fn plan(&self) -> NeatPlan<'_> {
-        NeatPlan {
-            inputs: &self.inputs,
-            bias: self.bias,
-            outputs: &self.outputs,
-            order: &self.order,
-            incoming: &self.incoming,
-            sources: &self.sources,
-            weights: &self.weights,
-            nodes: self.values.len(),
-        }
-    }
-
-    /// Number of hidden nodes.
-    pub fn hidden_nodes(&self) -> usize {
-        self.hidden
-    }
-
-    /// Number of enabled links.
-    pub fn enabled_links(&self) -> usize {
-        self.weights.len()
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
 
     #[test]
     fn steepened_sigmoid_is_the_exact_sigmoid_within_its_bound() {
@@ -524,6 +842,135 @@ mod tests {
         net.step(&[7.0], &mut out);
         assert_eq!(out[0], sig(0.5));
         assert_eq!(net.enabled_links(), 1);
+    }
+
+    /// A random description, mostly valid: ids shuffled and spread out,
+    /// links among them (cycles, self-loops, disabled links), and with
+    /// `flaw` one defect of each kind `from_desc` refuses (several of them
+    /// at once sometimes, so that which one is reported first is tested).
+    fn random_description(rng: &mut rand_chacha::ChaCha8Rng, flaw: u32) -> NeatNetworkDesc {
+        use rand::Rng;
+        let hidden = rng.random_range(0..40u32);
+        let mut kinds: Vec<NeatNodeKind> = [NeatNodeKind::Input; 3]
+            .into_iter()
+            .chain([NeatNodeKind::Output; 2])
+            .chain(std::iter::repeat_n(NeatNodeKind::Hidden, hidden as usize))
+            .collect();
+        if rng.random_bool(0.7) {
+            kinds.push(NeatNodeKind::Bias);
+        }
+        // Small ids (looked up in a table) or large ones (searched).
+        let base = if rng.random_bool(0.2) { 1 << 24 } else { 0 };
+        let mut ids: Vec<u32> = (0..kinds.len() as u32)
+            .map(|i| base + 3 * i + rng.random_range(0..3))
+            .collect();
+        for i in (1..ids.len()).rev() {
+            ids.swap(i, rng.random_range(0..=i));
+        }
+        let mut nodes: Vec<NeatNode> = ids
+            .iter()
+            .zip(&kinds)
+            .map(|(&id, &kind)| NeatNode { id, kind })
+            .collect();
+        let targets: Vec<u32> = nodes
+            .iter()
+            .filter(|n| matches!(n.kind, NeatNodeKind::Hidden | NeatNodeKind::Output))
+            .map(|n| n.id)
+            .collect();
+        let mut links = Vec::new();
+        let mut seen = BTreeSet::new();
+        for _ in 0..rng.random_range(0..4 * (hidden as usize + 2)) {
+            let from = ids[rng.random_range(0..ids.len())];
+            let to = targets[rng.random_range(0..targets.len())];
+            if seen.insert((from, to)) {
+                links.push(NeatLink {
+                    from,
+                    to,
+                    weight: rng.random_range(-3.0..3.0),
+                    enabled: rng.random_bool(0.85),
+                });
+            }
+        }
+        for _ in 0..flaw {
+            let at = rng.random_range(0..=links.len());
+            let mut l = NeatLink {
+                from: ids[rng.random_range(0..ids.len())],
+                to: targets[rng.random_range(0..targets.len())],
+                weight: 0.5,
+                enabled: true,
+            };
+            match rng.random_range(0..6) {
+                0 => l.to = 10_000 + rng.random_range(0..5),
+                1 => l.from = 10_000,
+                2 => {
+                    l.weight = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY][rng.random_range(0..3)]
+                }
+                3 => l.to = nodes[rng.random_range(0..3)].id,
+                4 if !links.is_empty() => l = links[rng.random_range(0..links.len())],
+                _ => {
+                    let n = nodes[rng.random_range(0..nodes.len())];
+                    let at = rng.random_range(0..=nodes.len());
+                    nodes.insert(at, n);
+                    continue;
+                }
+            }
+            links.insert(at, l);
+        }
+        NeatNetworkDesc { nodes, links }
+    }
+
+    #[test]
+    fn from_desc_agrees_with_the_map_based_reference_on_networks_and_errors() {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let lim = NeatLimits::default();
+        let (mut valid, mut refused) = (0, BTreeSet::new());
+        for case in 0..3000 {
+            let desc = random_description(&mut rng, [0, 0, 1, 2, 4][case % 5]);
+            let inputs = if case % 97 == 0 { 2 } else { 3 };
+            let got = NeatNetwork::from_desc(&desc, inputs, 2, &lim);
+            let want = reference(&desc, inputs, 2, &lim);
+            // Errors by their text (a NaN weight is not equal to itself).
+            assert_eq!(
+                got.as_ref().map_err(|e| format!("{e:?}")),
+                want.as_ref().map_err(|e| format!("{e:?}")),
+                "case {case}: {desc:?}"
+            );
+            match got {
+                Ok(_) => valid += 1,
+                Err(e) => {
+                    refused.insert(
+                        format!("{e:?}")
+                            .split([' ', '(', '{'])
+                            .next()
+                            .unwrap_or_default()
+                            .to_string(),
+                    );
+                }
+            }
+        }
+        // Both outcomes, and every kind of refusal the generator makes.
+        assert!(valid > 1000, "{valid} valid");
+        assert_eq!(refused.len(), 6, "kinds of error seen: {refused:?}");
+        // Networks too large for a bit per pair of nodes, with and without
+        // a repeated link.
+        let mut big = crate::controller::neat::random_desc(1100, 3, 5);
+        assert!(big.nodes.len() > Joined::MAX_BITS_NODES);
+        let got = NeatNetwork::from_desc(&big, 8, 2, &lim);
+        assert!(got.is_ok());
+        assert_eq!(got, reference(&big, 8, 2, &lim));
+        let repeated = big.links[700];
+        big.links.insert(2000, repeated);
+        let got = NeatNetwork::from_desc(&big, 8, 2, &lim);
+        assert!(matches!(
+            got,
+            Err(NetError::DuplicateLink {
+                first: 700,
+                second: 2000,
+                ..
+            })
+        ));
+        assert_eq!(got, reference(&big, 8, 2, &lim));
     }
 
     #[test]
