@@ -10,6 +10,7 @@
 //! readings). The oracle's epoch is the reference for a moving robot.
 //! Batches: ESN genomes sharing the lanes, NEAT networks four and two at a time.
 //! `prepare`: building a job's epochs (mazes, wall grids, noise tables).
+//! `neat_build`: compiling a NEAT genome into its network and lane form.
 
 use std::hint::black_box;
 
