@@ -9,7 +9,7 @@ use clap::{Args, Parser, Subcommand};
 use serde::{Deserialize, Serialize};
 
 use crate::config::{RunConfig, DEFAULT_PRESET, PRESETS, TABLE1};
-use crate::eval::Evaluator;
+use crate::eval::{Evaluator, WorkerStats};
 use crate::progress::Progress;
 use crate::run;
 
@@ -114,6 +114,15 @@ pub struct ClusterArgs {
     /// are independent, so the numbers are the same either way).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Runs that go side by side when there are several to do (runs are
+    /// independent, so the numbers are the same either way). Default:
+    /// in-process, one per thread; with --workers, one per worker address
+    /// the names resolve to at the start, each run with its own connections
+    /// to every worker, so that one run's generation barrier does not idle
+    /// the cluster.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    #[serde(default)]
+    pub runs_at_once: Option<u32>,
 }
 
 #[derive(Debug, Args)]
@@ -342,14 +351,36 @@ fn execute(out: &Path, session: &Session, cluster: &ClusterArgs) -> Result<()> {
             });
         }
     }
-    let threads = if cluster.workers.is_empty() {
+    let local = cluster.workers.is_empty();
+    let threads = if local {
         crate::eval::LocalPool::resolve_threads(cluster.threads)?
     } else {
         1 // the farm's workers parallelise
     };
-    let slots = threads.min(pending.len());
+    let wanted = match cluster.runs_at_once {
+        Some(n) => n as usize,
+        None if local => threads,
+        None => worker_addresses(&cluster.workers),
+    };
+    let slots = wanted.min(pending.len()).max(1);
     if slots > 1 {
-        run_side_by_side(&pending, total, slots, threads / slots)?;
+        let per_slot = (threads / slots).max(1);
+        let make = || -> Result<Box<dyn Evaluator>> {
+            if local {
+                Ok(Box::new(crate::eval::LocalPool::new(Some(per_slot))?))
+            } else {
+                evaluator(cluster)
+            }
+        };
+        let described = run_side_by_side(&pending, total, slots, &make)?;
+        if !local {
+            for (i, (describe, stats)) in described.iter().enumerate() {
+                println!("workers, runs' slot {} of {slots} ({describe}):", i + 1);
+                for w in stats {
+                    println!("  {w}");
+                }
+            }
+        }
     } else {
         let mut evaluator = evaluator(cluster)?;
         for p in &pending {
@@ -357,7 +388,7 @@ fn execute(out: &Path, session: &Session, cluster: &ClusterArgs) -> Result<()> {
             let champion = run_pending(p, evaluator.as_mut(), &mut progress)?;
             progress.finish(&champion.final_test);
         }
-        if !cluster.workers.is_empty() {
+        if !local {
             println!("workers ({}):", evaluator.describe());
             for w in &evaluator.stats() {
                 println!("  {w}");
@@ -391,30 +422,43 @@ fn run_pending(
     })
 }
 
-/// In-process runs side by side: `slots` threads, each with its own pool of
-/// `per_slot` threads, take the pending runs in order. A run's numbers do
-/// not depend on its pool, so this changes only the wall time: one run's
-/// generation barrier (CMA-ES waits for its slowest genome) no longer idles
-/// the other cores. After a failure no new run starts; the others finish
-/// and the first error is returned.
+/// How many addresses the worker names resolve to now (a name that does
+/// not resolve yet counts once): the default number of runs at once on a
+/// farm, so that a compose or Kubernetes service name counts its replicas.
+fn worker_addresses(names: &[String]) -> usize {
+    use std::net::ToSocketAddrs;
+    names
+        .iter()
+        .map(|n| n.to_socket_addrs().map_or(1, |a| a.count().max(1)))
+        .sum()
+}
+
+/// Runs side by side: `slots` threads, each with its own evaluator from
+/// `make` (an in-process pool of its share of the threads, or a farm with
+/// its own connections to every worker), take the pending runs in order. A
+/// run's numbers do not depend on its evaluator, so this changes only the
+/// wall time: one run's generation barrier (CMA-ES waits for its slowest
+/// genome) no longer idles the other cores. After a failure no new run
+/// starts; the others finish and the first error is returned. Returns each
+/// slot's evaluator described, with its workers' statistics.
 fn run_side_by_side(
     pending: &[PendingRun],
     total: u64,
     slots: usize,
-    per_slot: usize,
-) -> Result<()> {
+    make: &(dyn Fn() -> Result<Box<dyn Evaluator>> + Sync),
+) -> Result<Vec<(String, Vec<WorkerStats>)>> {
     use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
     let next = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
     let bars = indicatif::MultiProgress::new();
-    let slot = || -> Result<()> {
-        let mut pool = crate::eval::LocalPool::new(Some(per_slot))?;
+    let slot = || -> Result<(String, Vec<WorkerStats>)> {
+        let mut evaluator = make()?;
         while !failed.load(Ordering::SeqCst) {
             let Some(p) = pending.get(next.fetch_add(1, Ordering::SeqCst)) else {
                 break;
             };
             let mut progress = Progress::new(&run_label(p, total), p.cfg.run.budget, Some(&bars));
-            match run_pending(p, &mut pool, &mut progress) {
+            match run_pending(p, evaluator.as_mut(), &mut progress) {
                 Ok(champion) => progress.finish(&champion.final_test),
                 Err(e) => {
                     failed.store(true, Ordering::SeqCst);
@@ -422,9 +466,9 @@ fn run_side_by_side(
                 }
             }
         }
-        Ok(())
+        Ok((evaluator.describe(), evaluator.stats()))
     };
-    let outcomes: Vec<Result<()>> = std::thread::scope(|s| {
+    let outcomes: Vec<Result<(String, Vec<WorkerStats>)>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..slots).map(|_| s.spawn(slot)).collect();
         handles
             .into_iter()

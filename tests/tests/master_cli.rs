@@ -200,3 +200,67 @@ fn runs_side_by_side_in_process_give_the_files_of_runs_one_after_another() {
     }
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn runs_side_by_side_through_the_farm_give_the_in_process_files() {
+    let root = scratch("farm-side-by-side");
+    let cfg = root.join("short.toml");
+    std::fs::write(&cfg, CONFIG.replace("budget = 3000", "budget = 1500")).unwrap();
+    let local = root.join("local");
+    let o = master(&cfg, &local, &[])
+        .args(["--runs", "3", "--threads", "1"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+
+    let w1 = WorkerProc::start(Path::new(WORKER), &["--threads", "1"]);
+    let w2 = WorkerProc::start(Path::new(WORKER), &["--threads", "1"]);
+    let farm = root.join("farm");
+    // Two worker names: two runs at once by default.
+    let o = master(&cfg, &farm, &[w1.name(), w2.name()])
+        .args(["--runs", "3"])
+        .output()
+        .unwrap();
+    let (stdout, log) = (
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr),
+    );
+    assert!(o.status.success(), "{log}");
+    let pos = |what: &str| {
+        log.find(what)
+            .unwrap_or_else(|| panic!("{what:?} not in the log:\n{log}"))
+    };
+    assert!(
+        pos("short run 1 (2/3): started") < pos("short run 0 (1/3): done"),
+        "the second run starts before the first is done\n{log}"
+    );
+    for slot in ["slot 1 of 2", "slot 2 of 2"] {
+        assert!(stdout.contains(slot), "{slot}'s workers printed:\n{stdout}");
+    }
+    for k in 0..3 {
+        for f in FILES {
+            let path = |out: &Path| out.join(format!("short/run-{k}")).join(f);
+            let (a, b) = (std::fs::read(path(&local)), std::fs::read(path(&farm)));
+            assert!(
+                a.as_ref().unwrap() == b.as_ref().unwrap(),
+                "run {k}: {f} differs between in-process and two runs at once on the farm"
+            );
+        }
+    }
+
+    // --runs-at-once 1: one run after another through one farm.
+    let one = root.join("one");
+    let o = master(&cfg, &one, &[w1.name(), w2.name()])
+        .args(["--runs", "2", "--runs-at-once", "1"])
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{log}");
+    let (done, started) = (
+        log.find("short run 0 (1/2): done").expect("run 0 done"),
+        log.find("short run 1 (2/2): started")
+            .expect("run 1 started"),
+    );
+    assert!(done < started, "one run after another\n{log}");
+    let _ = std::fs::remove_dir_all(&root);
+}
