@@ -117,9 +117,9 @@ pub struct ClusterArgs {
     /// Runs that go side by side when there are several to do (runs are
     /// independent, so the numbers are the same either way). Default:
     /// in-process, one per thread; with --workers, one per worker address
-    /// the names resolve to at the start, each run with its own connections
-    /// to every worker, so that one run's generation barrier does not idle
-    /// the cluster.
+    /// the names resolve to at the start (at most 16), each run with its
+    /// own connections to every worker, so that one run's generation
+    /// barrier does not idle the cluster.
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     #[serde(default)]
     pub runs_at_once: Option<u32>,
@@ -360,7 +360,7 @@ fn execute(out: &Path, session: &Session, cluster: &ClusterArgs) -> Result<()> {
     let wanted = match cluster.runs_at_once {
         Some(n) => n as usize,
         None if local => threads,
-        None => worker_addresses(&cluster.workers),
+        None => worker_addresses(&cluster.workers).min(MAX_DEFAULT_FARM_RUNS),
     };
     let slots = wanted.min(pending.len()).max(1);
     if slots > 1 {
@@ -421,6 +421,11 @@ fn run_pending(
         )
     })
 }
+
+/// The most runs that go through the farm at once unless `--runs-at-once`
+/// asks for more (each holds an experiment and two sets of epochs in every
+/// worker's cache, which keeps 32 experiments by default).
+const MAX_DEFAULT_FARM_RUNS: usize = 16;
 
 /// How many addresses the worker names resolve to now (a name that does
 /// not resolve yet counts once): the default number of runs at once on a

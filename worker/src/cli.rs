@@ -40,8 +40,11 @@ pub struct Args {
     /// Allow a non-loopback address without a token or mutual TLS.
     #[arg(long)]
     pub insecure: bool,
-    /// Decoded experiments kept in the cache.
-    #[arg(long, default_value_t = 8)]
+    /// Decoded experiments kept in the cache (a run uses one, so this many
+    /// runs can share the worker at once without resending theirs), and
+    /// twice as many sets of prepared epochs (each run's current and next
+    /// generation's).
+    #[arg(long, default_value_t = 32)]
     pub cache: usize,
     /// Testing only: announce and require this protocol version.
     #[arg(long, hide = true)]

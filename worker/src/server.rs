@@ -27,7 +27,8 @@ pub struct WorkerConfig {
     pub token: Option<String>,
     /// Request caps (also announced in the handshake).
     pub limits: Limits,
-    /// Decoded experiments kept by hash (default 8).
+    /// Decoded experiments kept by hash (default 32; twice as many sets of
+    /// prepared epochs).
     pub cache_capacity: usize,
     /// The protocol version announced and required (default
     /// [`proto::PROTOCOL_VERSION`]; tests change it to provoke a mismatch).
@@ -42,7 +43,7 @@ impl Default for WorkerConfig {
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
             token: None,
             limits: Limits::default(),
-            cache_capacity: 8,
+            cache_capacity: 32,
             protocol_version: proto::PROTOCOL_VERSION,
             fingerprint: proto::FINGERPRINT.to_string(),
         }

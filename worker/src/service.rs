@@ -47,14 +47,15 @@ impl Drop for InFlight {
 impl EvaluatorService {
     /// A service that answers with `info` (its version, fingerprint, cores
     /// and limits), evaluates on `pool` and caches up to `cache_capacity`
-    /// experiments.
+    /// experiments and twice as many sets of prepared epochs (a run's
+    /// current generation's and the next one's, prepared ahead).
     pub fn new(info: WorkerInfo, pool: CpuPool, cache_capacity: usize) -> Self {
         Self {
             inner: Arc::new(Inner {
                 info,
                 pool,
                 cache: ExperimentCache::new(cache_capacity),
-                prepared: PreparedCache::new(4),
+                prepared: PreparedCache::new(2 * cache_capacity),
                 in_flight: Arc::new(AtomicUsize::new(0)),
             }),
         }
