@@ -360,6 +360,7 @@ fn execute(out: &Path, session: &Session, cluster: &ClusterArgs) -> Result<()> {
     let wanted = match cluster.runs_at_once {
         Some(n) => n as usize,
         None if local => threads,
+        None if pending.len() < 2 => 1,
         None => worker_addresses(&cluster.workers).min(MAX_DEFAULT_FARM_RUNS),
     };
     let slots = wanted.min(pending.len()).max(1);
