@@ -88,6 +88,56 @@ fn two_workers_give_the_in_process_results_and_the_one_worker_results() {
     }
 }
 
+/// First copies of batches answered by all of `farm`'s workers.
+fn first_requests(farm: &Farm) -> u64 {
+    farm.stats()
+        .iter()
+        .map(|s| s.batches.saturating_sub(s.duplicates))
+        .sum()
+}
+
+#[test]
+fn a_small_job_goes_out_in_at_most_two_requests_per_worker() {
+    // CMA-ES-sized jobs (19 genomes), far under `small_job` of compute.
+    // With `min_batch` zero, guided self-scheduling cuts a job into ever
+    // smaller batches (5, 4, 3, 2, ...: at least five requests, as four go
+    // out before any answer); split by speed it takes at most two per
+    // worker. The results are the in-process ones either way.
+    let exp = small_experiment(60, 4, 12);
+    let jobs: Vec<EvalJob> = (0..12).map(|g| job(&exp, g, 19)).collect();
+    let expected = local(&jobs);
+    let (a, b) = (one_thread_worker(), one_thread_worker());
+    let mut counts = Vec::new();
+    for small_job in [Duration::from_millis(40), Duration::ZERO] {
+        let mut farm = Farm::connect(FarmConfig {
+            min_batch: Duration::ZERO,
+            small_job,
+            ..fast_config(vec![a.name(), b.name()])
+        })
+        .expect("farm");
+        // Two jobs to measure the workers' speeds, then ten counted.
+        for (j, want) in jobs[..2].iter().zip(&expected) {
+            let got = farm.evaluate(j).expect("warm-up evaluation");
+            assert_eq!(first_difference(&got, want), None, "warm-up vs in-process");
+        }
+        let before = first_requests(&farm);
+        for (j, want) in jobs[2..].iter().zip(&expected[2..]) {
+            let got = farm.evaluate(j).expect("evaluation");
+            assert_eq!(first_difference(&got, want), None, "farm vs in-process");
+        }
+        counts.push(first_requests(&farm) - before);
+    }
+    let (by_speed, guided) = (counts[0], counts[1]);
+    assert!(
+        by_speed <= 2 * 2 * 10,
+        "split by speed: {by_speed} requests for 10 jobs on 2 workers"
+    );
+    assert!(
+        guided >= 5 * 10,
+        "guided (small_job 0): {guided} requests for 10 jobs, expected at least 5 each"
+    );
+}
+
 #[test]
 fn sigkill_of_one_worker_mid_generation_changes_no_result() {
     // A generation of 3000 genomes: many batches per worker, so that B is

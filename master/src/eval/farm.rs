@@ -16,6 +16,13 @@
 //!   and the workers finish together; at least [`FarmConfig::min_batch`]
 //!   of compute (and one genome per core) unless that is more than its
 //!   share.
+//! - A small job (the whole of it at most [`FarmConfig::small_job`] of the
+//!   ready workers' measured throughput together, as CMA-ES's generations
+//!   of about 20 genomes are) is cut by the workers' speeds instead: each
+//!   worker's share of the job, less what it already holds, in as many
+//!   pieces as it has room for requests. Two requests per worker per
+//!   generation instead of guided self-scheduling's three or four each:
+//!   the per-request cost of gRPC is a tenth of such a generation's compute.
 //! - The farm's network I/O runs on the calling thread (a current-thread
 //!   runtime driven while a job runs): no hand-over between threads on the
 //!   path of a request or an answer, and no thread of the master competing
@@ -82,6 +89,11 @@ pub struct FarmConfig {
     pub min_batch: Duration,
     /// Requests in flight per worker (default 2).
     pub max_in_flight: usize,
+    /// A job that the ready workers together need at most this long for
+    /// (from their measured rates) is split among them by speed, in at
+    /// most `max_in_flight` requests each, instead of by guided
+    /// self-scheduling (default 40 ms; zero turns it off).
+    pub small_job: Duration,
     /// Shortest request deadline (default 10 s).
     pub min_deadline: Duration,
     /// A request's deadline is this many times its expected time (default 10).
@@ -115,6 +127,7 @@ impl Default for FarmConfig {
             target_batch: Duration::from_millis(100),
             min_batch: Duration::from_millis(3),
             max_in_flight: 2,
+            small_job: Duration::from_millis(40),
             min_deadline: Duration::from_secs(10),
             deadline_factor: 10.0,
             connect_timeout: Duration::from_secs(2),
@@ -623,12 +636,15 @@ impl Farm {
         h
     }
 
-    /// Genomes per batch for `slot` when `remaining` genomes of the job
-    /// are not yet sent: at most `target_batch` of its compute and at most
-    /// half its share (by cores, among ready workers) of `remaining`; at
-    /// least `min_batch` of its compute and one genome per core, but never
-    /// more than its share.
-    fn batch_size(&self, slot: usize, remaining: usize) -> usize {
+    /// Genomes per batch for `slot` when `remaining` of the job's `job_len`
+    /// genomes are not yet sent and each worker holds `held` of them (in
+    /// flight). A small job (see [`FarmConfig::small_job`]): the slot's
+    /// share by speed of `remaining` and everything held, less what it
+    /// holds, over its free request slots. Otherwise: at most
+    /// `target_batch` of its compute and at most half its share (by cores,
+    /// among ready workers) of `remaining`; at least `min_batch` of its
+    /// compute and one genome per core, but never more than its share.
+    fn batch_size(&self, slot: usize, remaining: usize, job_len: usize, held: &[usize]) -> usize {
         let cores_of = |s: &Slot| s.info.as_ref().map_or(1, |i| i.cores as usize).max(1);
         let ready_cores: usize = self
             .slots
@@ -646,6 +662,25 @@ impl Farm {
             .as_ref()
             .map_or(usize::MAX, |i| i.limits.max_genomes as usize)
             .max(1);
+        // A small job, every ready worker's speed known: split by speed.
+        let speeds: Option<f64> = self
+            .slots
+            .iter()
+            .filter(|s| s.state == State::Ready)
+            .map(|s| s.rate.filter(|r| *r > 0.0))
+            .sum();
+        if let (Some(total), Some(rate)) = (speeds, s.rate.filter(|r| *r > 0.0)) {
+            if job_len as f64 / total <= self.config.small_job.as_secs_f64() {
+                let held_by_ready: usize = (0..self.slots.len())
+                    .filter(|&i| self.slots[i].state == State::Ready)
+                    .map(|i| held[i])
+                    .sum();
+                let by_speed = ((remaining + held_by_ready) as f64 * rate / total).ceil() as usize;
+                let to_send = by_speed.saturating_sub(held[slot]).max(1);
+                let pieces = self.config.max_in_flight.saturating_sub(s.in_flight).max(1);
+                return to_send.div_ceil(pieces).clamp(1, cap).min(remaining);
+            }
+        }
         let n = match s.rate {
             // Unknown speed: one genome per core, a quick measurement.
             None => cores,
@@ -878,7 +913,12 @@ impl Farm {
                     continue;
                 }
                 if cursor < n {
-                    let size = self.batch_size(slot, n - cursor);
+                    // Genomes of this job each worker holds.
+                    let mut held = vec![0usize; self.slots.len()];
+                    for a in self.attempts.values().filter(|a| a.job == job_id) {
+                        held[a.slot] += batches[a.batch].end - batches[a.batch].start;
+                    }
+                    let size = self.batch_size(slot, n - cursor, n, &held);
                     batches.push(Batch {
                         start: cursor,
                         end: cursor + size,
