@@ -20,9 +20,10 @@
 //!   ready workers' measured throughput together, as CMA-ES's generations
 //!   of about 20 genomes are) is cut by the workers' speeds instead: each
 //!   worker's share of the job, less what it already holds, in as many
-//!   pieces as it has room for requests. Two requests per worker per
-//!   generation instead of guided self-scheduling's three or four each:
-//!   the per-request cost of gRPC is a tenth of such a generation's compute.
+//!   pieces as it has room for requests: two requests per worker per
+//!   generation instead of guided self-scheduling's three or four, each
+//!   costing the master and the worker about 160 µs of CPU apiece against
+//!   about 10 ms of compute per worker in such a generation.
 //! - The farm's network I/O runs on the calling thread (a current-thread
 //!   runtime driven while a job runs): no hand-over between threads on the
 //!   path of a request or an answer, and no thread of the master competing
