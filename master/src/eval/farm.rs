@@ -637,15 +637,32 @@ impl Farm {
         h
     }
 
-    /// Genomes per batch for `slot` when `remaining` of the job's `job_len`
-    /// genomes are not yet sent and each worker holds `held` of them (in
-    /// flight). A small job (see [`FarmConfig::small_job`]): the slot's
+    /// Genomes of job `job_id` (cut into `batches`) that `slot` holds in
+    /// flight.
+    fn held_by(&self, slot: usize, job_id: u64, batches: &[Batch]) -> usize {
+        self.attempts
+            .values()
+            .filter(|a| a.slot == slot && a.job == job_id)
+            .map(|a| batches[a.batch].end - batches[a.batch].start)
+            .sum()
+    }
+
+    /// Genomes per batch for `slot` when `remaining` of job `job_id`'s
+    /// `job_len` genomes are not yet sent (the rest cut into `batches`,
+    /// some held by workers in flight). A small job (see [`FarmConfig::small_job`]): the slot's
     /// share by speed of `remaining` and everything held, less what it
     /// holds, over its free request slots. Otherwise: at most
     /// `target_batch` of its compute and at most half its share (by cores,
     /// among ready workers) of `remaining`; at least `min_batch` of its
     /// compute and one genome per core, but never more than its share.
-    fn batch_size(&self, slot: usize, remaining: usize, job_len: usize, held: &[usize]) -> usize {
+    fn batch_size(
+        &self,
+        slot: usize,
+        remaining: usize,
+        job_len: usize,
+        job_id: u64,
+        batches: &[Batch],
+    ) -> usize {
         let cores_of = |s: &Slot| s.info.as_ref().map_or(1, |i| i.cores as usize).max(1);
         let ready_cores: usize = self
             .slots
@@ -674,10 +691,12 @@ impl Farm {
             if job_len as f64 / total <= self.config.small_job.as_secs_f64() {
                 let held_by_ready: usize = (0..self.slots.len())
                     .filter(|&i| self.slots[i].state == State::Ready)
-                    .map(|i| held[i])
+                    .map(|i| self.held_by(i, job_id, batches))
                     .sum();
                 let by_speed = ((remaining + held_by_ready) as f64 * rate / total).ceil() as usize;
-                let to_send = by_speed.saturating_sub(held[slot]).max(1);
+                let to_send = by_speed
+                    .saturating_sub(self.held_by(slot, job_id, batches))
+                    .max(1);
                 let pieces = self.config.max_in_flight.saturating_sub(s.in_flight).max(1);
                 return to_send.div_ceil(pieces).clamp(1, cap).min(remaining);
             }
@@ -914,12 +933,7 @@ impl Farm {
                     continue;
                 }
                 if cursor < n {
-                    // Genomes of this job each worker holds.
-                    let mut held = vec![0usize; self.slots.len()];
-                    for a in self.attempts.values().filter(|a| a.job == job_id) {
-                        held[a.slot] += batches[a.batch].end - batches[a.batch].start;
-                    }
-                    let size = self.batch_size(slot, n - cursor, n, &held);
+                    let size = self.batch_size(slot, n - cursor, n, job_id, &batches);
                     batches.push(Batch {
                         start: cursor,
                         end: cursor + size,
@@ -950,19 +964,7 @@ impl Farm {
                     // that are busy, on a shared machine those of the
                     // worker being duplicated).
                     let b = &batches[a.batch];
-                    let held: usize = self
-                        .attempts
-                        .values()
-                        .filter(|o| o.slot == a.slot)
-                        .map(|o| {
-                            let ob = if o.job == job_id {
-                                Some(&batches[o.batch])
-                            } else {
-                                None
-                            };
-                            ob.map_or(0, |ob| ob.end - ob.start)
-                        })
-                        .sum();
+                    let held = self.held_by(a.slot, job_id, &batches);
                     let expected = self.slots[a.slot]
                         .rate
                         .filter(|r| *r > 0.0)
