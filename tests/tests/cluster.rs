@@ -97,12 +97,12 @@ fn first_requests(farm: &Farm) -> u64 {
 }
 
 #[test]
-fn a_small_job_goes_out_in_at_most_two_requests_per_worker() {
+fn a_small_job_goes_out_in_one_request_per_worker() {
     // CMA-ES-sized jobs (19 genomes), far under `small_job` of compute.
     // With `min_batch` zero, guided self-scheduling cuts a job into ever
     // smaller batches (5, 4, 3, 2, ...: at least five requests, as four go
-    // out before any answer); split by speed it takes at most two per
-    // worker. The results are the in-process ones either way.
+    // out before any answer); split by speed it takes one per worker. The
+    // results are the in-process ones either way.
     let exp = small_experiment(60, 4, 12);
     let jobs: Vec<EvalJob> = (0..12).map(|g| job(&exp, g, 19)).collect();
     let expected = local(&jobs);
@@ -129,7 +129,7 @@ fn a_small_job_goes_out_in_at_most_two_requests_per_worker() {
     }
     let (by_speed, guided) = (counts[0], counts[1]);
     assert!(
-        by_speed <= 2 * 2 * 10,
+        by_speed <= 2 * 10,
         "split by speed: {by_speed} requests for 10 jobs on 2 workers"
     );
     assert!(

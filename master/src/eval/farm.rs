@@ -19,11 +19,13 @@
 //! - A small job (the whole of it at most [`FarmConfig::small_job`] of the
 //!   ready workers' measured throughput together, as CMA-ES's generations
 //!   of about 20 genomes are) is cut by the workers' speeds instead: each
-//!   worker's share of the job, less what it already holds, in as many
-//!   pieces as it has room for requests: two requests per worker per
-//!   generation instead of guided self-scheduling's three or four, each
-//!   costing the master and the worker about 160 µs of CPU apiece against
-//!   about 10 ms of compute per worker in such a generation.
+//!   worker's share of the job, less what it already holds, in one
+//!   request: one request per worker per generation instead of guided
+//!   self-scheduling's three or four, each costing the master and the
+//!   worker about 160 µs of CPU apiece against about 10 ms of compute per
+//!   worker in such a generation. (A second, pipelined request gains
+//!   nothing here: the generation's barrier waits for the last answer
+//!   anyway, and a worker's threads share one request's genomes.)
 //! - The farm's network I/O runs on the calling thread (a current-thread
 //!   runtime driven while a job runs): no hand-over between threads on the
 //!   path of a request or an answer, and no thread of the master competing
@@ -91,9 +93,9 @@ pub struct FarmConfig {
     /// Requests in flight per worker (default 2).
     pub max_in_flight: usize,
     /// A job that the ready workers together need at most this long for
-    /// (from their measured rates) is split among them by speed, in at
-    /// most `max_in_flight` requests each, instead of by guided
-    /// self-scheduling (default 40 ms; zero turns it off).
+    /// (from their measured rates) is split among them by speed, in one
+    /// request each, instead of by guided self-scheduling (default 40 ms;
+    /// zero turns it off).
     pub small_job: Duration,
     /// Shortest request deadline (default 10 s).
     pub min_deadline: Duration,
@@ -649,12 +651,12 @@ impl Farm {
 
     /// Genomes per batch for `slot` when `remaining` of job `job_id`'s
     /// `job_len` genomes are not yet sent (the rest cut into `batches`,
-    /// some held by workers in flight). A small job (see [`FarmConfig::small_job`]): the slot's
-    /// share by speed of `remaining` and everything held, less what it
-    /// holds, over its free request slots. Otherwise: at most
-    /// `target_batch` of its compute and at most half its share (by cores,
-    /// among ready workers) of `remaining`; at least `min_batch` of its
-    /// compute and one genome per core, but never more than its share.
+    /// some held by workers in flight). A small job (see
+    /// [`FarmConfig::small_job`]): the slot's share by speed of `remaining`
+    /// and everything held, less what it holds, in one request. Otherwise:
+    /// at most `target_batch` of its compute and at most half its share (by
+    /// cores, among ready workers) of `remaining`; at least `min_batch` of
+    /// its compute and one genome per core, but never more than its share.
     fn batch_size(
         &self,
         slot: usize,
@@ -697,8 +699,7 @@ impl Farm {
                 let to_send = by_speed
                     .saturating_sub(self.held_by(slot, job_id, batches))
                     .max(1);
-                let pieces = self.config.max_in_flight.saturating_sub(s.in_flight).max(1);
-                return to_send.div_ceil(pieces).clamp(1, cap).min(remaining);
+                return to_send.clamp(1, cap).min(remaining);
             }
         }
         let n = match s.rate {
