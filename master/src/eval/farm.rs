@@ -696,9 +696,7 @@ impl Farm {
                     .map(|i| self.held_by(i, job_id, batches))
                     .sum();
                 let by_speed = ((remaining + held_by_ready) as f64 * rate / total).ceil() as usize;
-                let to_send = by_speed
-                    .saturating_sub(self.held_by(slot, job_id, batches))
-                    .max(1);
+                let to_send = by_speed.saturating_sub(self.held_by(slot, job_id, batches));
                 return to_send.clamp(1, cap).min(remaining);
             }
         }
