@@ -594,17 +594,35 @@ pub fn load_average() -> Option<f64> {
 
 /// CPU model and core count (Linux), for the record.
 fn machine() -> String {
-    let model = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split(':').nth(1))
-                .map(|m| m.trim().to_string())
-        })
-        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    format!("{model}, {cores} cores")
+    let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    describe_machine(&cpuinfo, cores)
+}
+
+/// `"<model name> (family F, model M), N cores"` from `/proc/cpuinfo`'s
+/// text. Virtual machines often show a bare model name ("AMD EPYC"), and
+/// the family and model tell the generations apart (AMD family 23 model 1
+/// is Zen, 49 Zen 2; family 25 model 1 is Zen 3, 17 Zen 4). Without the
+/// file: the architecture's name.
+fn describe_machine(cpuinfo: &str, cores: usize) -> String {
+    let field = |name: &str| {
+        cpuinfo
+            .lines()
+            .take_while(|l| !l.trim().is_empty()) // the first processor only
+            .find(|l| l.split(':').next().is_some_and(|k| k.trim() == name))
+            .and_then(|l| l.split_once(':'))
+            .map(|(_, v)| v.trim().to_string())
+            .filter(|v| !v.is_empty())
+    };
+    let model = field("model name").unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    let cores = match cores {
+        1 => "1 core".to_string(),
+        n => format!("{n} cores"),
+    };
+    match (field("cpu family"), field("model")) {
+        (Some(f), Some(m)) => format!("{model} (family {f}, model {m}), {cores}"),
+        _ => format!("{model}, {cores}"),
+    }
 }
 
 /// This thread's CPU time so far, ns (Linux); wall-clock ns elsewhere.
@@ -621,6 +639,28 @@ fn thread_cpu_ns() -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn machine_names_the_model_with_its_family_and_model_numbers() {
+        let info = "processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 23\n\
+                    model\t\t: 1\nmodel name\t: AMD EPYC\nstepping\t: 2\n\n\
+                    processor\t: 1\ncpu family\t: 99\nmodel\t\t: 98\n\
+                    model name\t: Other\n";
+        assert_eq!(
+            describe_machine(info, 2),
+            "AMD EPYC (family 23, model 1), 2 cores"
+        );
+        // Without the numbers (another architecture's file): the name alone.
+        assert_eq!(
+            describe_machine("model name\t: Some CPU\n", 4),
+            "Some CPU, 4 cores"
+        );
+        // Without the file: the architecture.
+        assert_eq!(
+            describe_machine("", 1),
+            format!("{}, 1 core", std::env::consts::ARCH)
+        );
+    }
 
     #[test]
     fn spread_is_lowest_median_highest_in_any_order() {
