@@ -609,9 +609,10 @@ fn describe_machine(cpuinfo: &str, cores: usize) -> String {
         cpuinfo
             .lines()
             .take_while(|l| !l.trim().is_empty()) // the first processor only
-            .find(|l| l.split(':').next().is_some_and(|k| k.trim() == name))
-            .and_then(|l| l.split_once(':'))
-            .map(|(_, v)| v.trim().to_string())
+            .find_map(|l| {
+                let (k, v) = l.split_once(':')?;
+                (k.trim() == name).then(|| v.trim().to_string())
+            })
             .filter(|v| !v.is_empty())
     };
     let model = field("model name").unwrap_or_else(|| std::env::consts::ARCH.to_string());
