@@ -193,7 +193,13 @@ macro_rules! isa_call {
 /// `acc[l] += w * x[l]` for every lane (separately rounded, no FMA).
 #[inline(always)]
 fn axpy(acc: &mut Lanes, w: f32, x: &Lanes) {
-    for l in 0..LANES {
+    axpy_first::<LANES>(acc, w, x);
+}
+
+/// [`axpy`] on the first `WIDTH` lanes only (the others untouched).
+#[inline(always)]
+fn axpy_first<const WIDTH: usize>(acc: &mut Lanes, w: f32, x: &Lanes) {
+    for l in 0..WIDTH {
         acc[l] += w * x[l];
     }
 }
@@ -212,21 +218,26 @@ macro_rules! unrolled_upto_8 {
     };
 }
 
-/// [`axpy`] for each of `R` accumulators, `w[r0 + r]` the weight of
+/// [`axpy_first`] for each of `R` accumulators, `w[r0 + r]` the weight of
 /// accumulator `r`, written out ([`unrolled_upto_8`]).
 #[inline(always)]
-fn axpy_rows<const R: usize>(acc: &mut [Lanes; R], w: &[f32; ROWS], r0: usize, x: &Lanes) {
+fn axpy_rows<const R: usize, const WIDTH: usize>(
+    acc: &mut [Lanes; R],
+    w: &[f32; ROWS],
+    r0: usize,
+    x: &Lanes,
+) {
     unrolled_upto_8!(r < R, {
-        axpy(&mut acc[r], w[r0 + r], x);
+        axpy_first::<WIDTH>(&mut acc[r], w[r0 + r], x);
     });
 }
 
-/// `acc[r][l] += p[r][l]` for every row and lane, written out like
-/// [`axpy_rows`].
+/// `acc[r][l] += p[r][l]` for every row and the first `WIDTH` lanes,
+/// written out like [`axpy_rows`].
 #[inline(always)]
-fn add_rows<const R: usize>(acc: &mut [Lanes; R], p: [&Lanes; R]) {
+fn add_rows<const R: usize, const WIDTH: usize>(acc: &mut [Lanes; R], p: [&Lanes; R]) {
     unrolled_upto_8!(r < R, {
-        for l in 0..LANES {
+        for l in 0..WIDTH {
             acc[r][l] += p[r][l];
         }
     });
@@ -235,8 +246,14 @@ fn add_rows<const R: usize>(acc: &mut [Lanes; R], p: [&Lanes; R]) {
 /// `tanh` of every lane.
 #[inline(always)]
 fn tanh_lanes(a: &Lanes) -> Lanes {
+    tanh_first::<LANES>(a)
+}
+
+/// `tanh` of the first `WIDTH` lanes (the others `0`).
+#[inline(always)]
+fn tanh_first<const WIDTH: usize>(a: &Lanes) -> Lanes {
     let mut out = [0.0f32; LANES];
-    for l in 0..LANES {
+    for l in 0..WIDTH {
         out[l] = tanh(a[l]);
     }
     out
@@ -257,15 +274,24 @@ impl Isa {
 }
 
 /// Reservoir rows a pass of [`EsnState::update`] sums together, and lanes a
-/// pass of [`EsnState::readout`] covers, for `isa`: eight accumulator
-/// registers either way. Eight independent additions hide the latency of
+/// pass of [`EsnState::readout`] covers, for `isa` and the first `width`
+/// lanes stepped ([`LANES`], or fewer at the end of a pooled batch): eight
+/// accumulator registers either way (at most [`ROWS`] rows). Eight independent additions hide the latency of
 /// each (two adders, 3-4 cycles), and eight leave room for the operands in
 /// a file of sixteen registers: with AVX2, eight rows of sixteen lanes were
 /// sixteen `ymm` accumulators, the whole file, and the loops spilled them
 /// to the stack. How the work is split changes no operation on a lane.
-const fn passes(isa: Isa) -> (usize, usize) {
+const fn passes(isa: Isa, width: usize) -> (usize, usize) {
     let per_register = isa.f32s_per_register();
-    (8 * per_register / LANES, per_register)
+    let rows = 8 * per_register / width;
+    (
+        if rows < ROWS { rows } else { ROWS },
+        if per_register < width {
+            per_register
+        } else {
+            width
+        },
+    )
 }
 
 /// A group of [`ROWS`] reservoir rows, interleaved: entry `e` of every row
@@ -437,19 +463,20 @@ impl<'a> EsnState<'a> {
         n.div_ceil(8) * 8
     }
 
-    /// `x ← tanh(W_in s + W x)` in every lane.
+    /// `x ← tanh(W_in s + W x)` in the first `WIDTH` lanes (the others'
+    /// state is left meaningless: lanes with no epoch to play).
     #[inline(always)]
-    fn update(&mut self, sensors: &[Lanes; N_SENSORS]) {
-        match passes(self.isa).0 {
-            8 => self.update_by::<8>(sensors),
-            4 => self.update_by::<4>(sensors),
-            _ => self.update_by::<2>(sensors),
+    fn update<const WIDTH: usize>(&mut self, sensors: &[Lanes; N_SENSORS]) {
+        match passes(self.isa, WIDTH).0 {
+            8 => self.update_by::<8, WIDTH>(sensors),
+            4 => self.update_by::<4, WIDTH>(sensors),
+            _ => self.update_by::<2, WIDTH>(sensors),
         }
     }
 
     /// [`Self::update`], summing `R` rows of a [`RowGroup`] at a time.
     #[inline(always)]
-    fn update_by<const R: usize>(&mut self, sensors: &[Lanes; N_SENSORS]) {
+    fn update_by<const R: usize, const WIDTH: usize>(&mut self, sensors: &[Lanes; N_SENSORS]) {
         const { assert!(ROWS.is_multiple_of(R)) };
         let t = self.t;
         if let Some(a) = t.magnitude {
@@ -458,7 +485,7 @@ impl<'a> EsnState<'a> {
             for ((p, m), x) in pos.iter_mut().zip(neg.iter_mut()).zip(&self.x[..n]) {
                 let mut ax = [0.0f32; LANES];
                 let mut minus = [0.0f32; LANES];
-                for l in 0..LANES {
+                for l in 0..WIDTH {
                     ax[l] = a * x.0[l];
                     minus[l] = -ax[l];
                 }
@@ -474,7 +501,7 @@ impl<'a> EsnState<'a> {
                     // A group's rows fill its slots in order: none left.
                     break;
                 }
-                let acc = self.sums::<R>(g, r0, sensors);
+                let acc = self.sums::<R, WIDTH>(g, r0, sensors);
                 // The sums first (an unused slot's sum is dropped), then
                 // the `tanh`s below.
                 let out = self.sums_out();
@@ -490,7 +517,7 @@ impl<'a> EsnState<'a> {
         // registers and spilled to the stack; rows are independent, so the
         // CPU still overlaps them.
         for v in &mut self.sums_out()[..t.n] {
-            v.0 = tanh_lanes(&v.0);
+            v.0 = tanh_first::<WIDTH>(&v.0);
         }
         if !self.next.is_empty() {
             std::mem::swap(&mut self.x, &mut self.next);
@@ -512,7 +539,7 @@ impl<'a> EsnState<'a> {
 
     /// `W_in s + W x` of rows `r0..r0 + R` of `g`, before their `tanh`.
     #[inline(always)]
-    fn sums<const R: usize>(
+    fn sums<const R: usize, const WIDTH: usize>(
         &self,
         g: &RowGroup,
         r0: usize,
@@ -521,7 +548,7 @@ impl<'a> EsnState<'a> {
         let t = self.t;
         let mut acc = [[0.0f32; LANES]; R];
         for (w, s) in g.w_in.iter().zip(sensors) {
-            axpy_rows(&mut acc, w, r0, s);
+            axpy_rows::<R, WIDTH>(&mut acc, w, r0, s);
         }
         let (lo, hi) = (g.start as usize, g.end as usize);
         if t.magnitude.is_some() {
@@ -534,7 +561,7 @@ impl<'a> EsnState<'a> {
                 // `self`'s lifetime.
                 let ps: [&Lanes; R] =
                     std::array::from_fn(|r| unsafe { &ax.get_unchecked(c[r0 + r] as usize).0 });
-                add_rows(&mut acc, ps);
+                add_rows::<R, WIDTH>(&mut acc, ps);
             }
         } else {
             let x = self.x.as_slice();
@@ -544,7 +571,7 @@ impl<'a> EsnState<'a> {
                     // `EsnTables::new`, which built `cols`), and `x` holds
                     // at least `N` rows (`EsnState::new`).
                     let xc = unsafe { &x.get_unchecked(c[r0 + r] as usize).0 };
-                    axpy(&mut acc[r], v[r0 + r], xc);
+                    axpy_first::<WIDTH>(&mut acc[r], v[r0 + r], xc);
                 });
             }
         }
@@ -555,20 +582,24 @@ impl<'a> EsnState<'a> {
     /// documented tree sum; `w` holds the [`EsnState::padded`] weights of
     /// one output (one `f32` for every lane, or one per lane).
     #[inline(always)]
-    fn readout<W: LaneWeight>(&self, w: &[W]) -> Lanes {
-        match passes(self.isa).1 {
-            16 => self.readout_by::<W, 16>(w),
-            8 => self.readout_by::<W, 8>(w),
-            _ => self.readout_by::<W, 4>(w),
+    fn readout<W: LaneWeight, const WIDTH: usize>(&self, w: &[W]) -> Lanes {
+        match passes(self.isa, WIDTH).1 {
+            16 => self.readout_by::<W, 16, WIDTH>(w),
+            8 => self.readout_by::<W, 8, WIDTH>(w),
+            _ => self.readout_by::<W, 4, WIDTH>(w),
         }
     }
 
-    /// [`Self::readout`], `H` lanes at a time.
+    /// [`Self::readout`], `H` lanes at a time, the first `WIDTH` lanes
+    /// (the others `0`).
     #[inline(always)]
-    fn readout_by<W: LaneWeight, const H: usize>(&self, w: &[W]) -> Lanes {
-        const { assert!(LANES.is_multiple_of(H)) };
+    fn readout_by<W: LaneWeight, const H: usize, const WIDTH: usize>(&self, w: &[W]) -> Lanes {
+        // `passes` gives `H <= WIDTH`, `WIDTH` a multiple of `H` (a larger
+        // `H`, instantiated by `readout`'s match but never called, would
+        // also compute lanes beyond `WIDTH`, still within `LANES`).
+        const { assert!(LANES.is_multiple_of(H) && WIDTH <= LANES) };
         let mut acc = [0.0f32; LANES];
-        for l0 in (0..LANES).step_by(H) {
+        for l0 in (0..WIDTH).step_by(H) {
             let mut p = [[0.0f32; H]; 8];
             for (w, x) in w.chunks_exact(8).zip(self.x.chunks_exact(8)) {
                 // Constant row indices, so that `p` stays in registers.
@@ -671,7 +702,7 @@ impl<'a> EsnLanes<'a> {
 
     #[inline(always)]
     fn step_body(&mut self, sensors: &[Lanes; N_SENSORS], wheels: &mut [Lanes; N_WHEELS]) {
-        self.state.update(sensors);
+        self.state.update::<LANES>(sensors);
         self.readout.wheels(&self.state, sensors, wheels);
     }
 }
@@ -692,7 +723,7 @@ impl EsnReadout {
             .zip(self.w_out.chunks_exact(padded))
             .enumerate()
         {
-            let mut acc = state.readout(w_out);
+            let mut acc = state.readout::<_, LANES>(w_out);
             if let Some((wd, b)) = &self.direct {
                 for (w, s) in wd[o * N_SENSORS..(o + 1) * N_SENSORS].iter().zip(sensors) {
                     axpy(&mut acc, *w, s);
@@ -747,7 +778,10 @@ impl LaneController for EsnLanes<'_> {
 /// weight per lane): same arithmetic per lane as [`EsnLanes`], so that a
 /// lane whose epoch ends early (its robot froze) takes another (genome,
 /// epoch) of the batch ([`TaskQueue`]'s next) instead of idling to the end
-/// of the group.
+/// of the group. Once the batch's tasks run out and at most [`NARROW`]
+/// (then [`NARROWEST`]) lanes are busy, the busy lanes move to the first
+/// ones and the steps cover only those: in a whole `master run` a fifth of
+/// the vector steps have eight busy lanes or fewer, a twentieth only one.
 #[derive(Debug, Clone)]
 struct EsnPool<'a> {
     state: EsnState<'a>,
@@ -795,19 +829,34 @@ impl<'a> EsnPool<'a> {
         }
     }
 
-    /// One step; `uniform`: the readout of the genome every lane plays, if
-    /// they all play the same one (its weights, broadcast, are the lanes'
-    /// weights: the same products and sums).
+    /// Lane `to` takes over lane `from`'s epoch: its state and readout
+    /// (lane `from` is left to idle).
+    fn move_lane(&mut self, from: usize, to: usize) {
+        let lanes = self
+            .state
+            .x
+            .iter_mut()
+            .chain(&mut self.w)
+            .chain(&mut self.wd);
+        for v in lanes.chain(&mut self.b) {
+            v.0[to] = v.0[from];
+        }
+    }
+
+    /// One step of the first `WIDTH` lanes (the others idle, their outputs
+    /// meaningless); `uniform`: the readout of the genome every lane plays,
+    /// if all [`LANES`] play the same one (its weights, broadcast, are the
+    /// lanes' weights: the same products and sums).
     #[inline(always)]
-    fn step_body(
+    fn step_body<const WIDTH: usize>(
         &mut self,
         sensors: &[Lanes; N_SENSORS],
         wheels: &mut [Lanes; N_WHEELS],
         uniform: Option<&EsnReadout>,
     ) {
-        self.state.update(sensors);
+        self.state.update::<WIDTH>(sensors);
         let padded = self.state.x.len();
-        if let Some(r) = uniform {
+        if let Some(r) = uniform.filter(|_| WIDTH == LANES) {
             return r.wheels(&self.state, sensors, wheels);
         }
         let direct = !self.wd.is_empty();
@@ -816,21 +865,21 @@ impl<'a> EsnPool<'a> {
             .zip(self.w.chunks_exact(padded))
             .enumerate()
         {
-            let mut acc = self.state.readout(w_out);
+            let mut acc = self.state.readout::<_, WIDTH>(w_out);
             if direct {
                 for (w, s) in self.wd[o * N_SENSORS..(o + 1) * N_SENSORS]
                     .iter()
                     .zip(sensors)
                 {
-                    for l in 0..LANES {
+                    for l in 0..WIDTH {
                         acc[l] += w.0[l] * s[l];
                     }
                 }
-                for (a, b) in acc.iter_mut().zip(&self.b[o].0) {
+                for (a, b) in acc[..WIDTH].iter_mut().zip(&self.b[o].0) {
                     *a += b;
                 }
             }
-            *wheel = tanh_lanes(&acc);
+            *wheel = tanh_first::<WIDTH>(&acc);
         }
     }
 }
@@ -941,6 +990,9 @@ fn pooled_body(
     let mut sensors = [[0.0f32; LANES]; N_SENSORS];
     let mut wheels = [[0.0f32; LANES]; N_WHEELS];
     let mut one = [0.0f32; N_SENSORS];
+    // The lanes `0..width` that the ESN steps (every busy lane is among
+    // them).
+    let mut width = LANES;
     while slots.iter().any(Option::is_some) {
         for (l, slot) in slots.iter().enumerate() {
             if let Some(p) = slot {
@@ -952,7 +1004,12 @@ fn pooled_body(
         }
         let first = slots[0].map(|p| p.genome);
         let uniform = first.filter(|&g| slots.iter().all(|s| s.is_some_and(|p| p.genome == g)));
-        pool.step_body(&sensors, &mut wheels, uniform.map(|g| &readouts[g]));
+        let uniform = uniform.map(|g| &readouts[g]);
+        match width {
+            LANES => pool.step_body::<LANES>(&sensors, &mut wheels, uniform),
+            NARROW => pool.step_body::<NARROW>(&sensors, &mut wheels, uniform),
+            _ => pool.step_body::<NARROWEST>(&sensors, &mut wheels, uniform),
+        }
         for l in 0..LANES {
             let Some(p) = slots[l].as_mut() else {
                 continue;
@@ -974,12 +1031,36 @@ fn pooled_body(
             queue.finished(p.epoch, p.t);
             slots[l] = begin(pool, &mut queue, l);
         }
+        // Once the tasks run out, lanes idle; when few enough are busy,
+        // they move into the first lanes and the steps run narrower.
+        let busy = slots.iter().filter(|s| s.is_some()).count();
+        let narrower = [NARROWEST, NARROW].into_iter().find(|&w| busy <= w);
+        if let Some(w) = narrower.filter(|&w| w < width) {
+            let mut free = (0..w)
+                .filter(|&l| slots[l].is_none())
+                .collect::<Vec<_>>()
+                .into_iter();
+            for l in w..width {
+                if slots[l].is_some() {
+                    let to = free.next().expect("as many free lanes as busy ones beyond");
+                    slots[to] = slots[l].take();
+                    pool.move_lane(l, to);
+                }
+            }
+            width = w;
+        }
     }
     outcomes
         .into_iter()
         .map(|o| o.expect("every task ran to its end"))
         .collect()
 }
+
+/// Lanes [`pooled_body`] steps once at most this many are busy: half of
+/// them, and a quarter (one AVX2 register, then one SSE register per
+/// quantity; each lane's arithmetic is the same at any width).
+const NARROW: usize = LANES / 2;
+const NARROWEST: usize = LANES / 4;
 
 /// [`pooled_body`] compiled for the controller's instruction set.
 fn run_pooled(
@@ -1906,9 +1987,11 @@ mod tests {
     /// Every split of the reservoir update (8, 4 or 2 rows a pass) and of
     /// the readout (16, 8 or 4 lanes a pass) gives the same bits, for `±a`
     /// and general reservoirs: each instruction set's split is checked on
-    /// any CPU, not only on one that has the instruction set.
+    /// any CPU, not only on one that has the instruction set. So do the
+    /// narrow steps of the pooled lanes' end of a batch (the first 8 or 4
+    /// lanes only), on those lanes.
     #[test]
-    fn every_split_of_the_esn_update_and_readout_gives_the_same_bits() {
+    fn every_split_and_width_of_the_esn_update_and_readout_gives_the_same_bits() {
         use rand::{Rng, SeedableRng};
         let exp = Experiment::new(ExperimentSpec::default(), 11).unwrap();
         let ControllerSpec::Esn(esn) = exp.spec().controller.clone() else {
@@ -1924,7 +2007,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         for reservoir in [r, &general] {
             let t = EsnTables::new(&esn, reservoir).unwrap();
-            let mut s = [0, 1, 2].map(|_| EsnState::new(&t, Isa::Baseline));
+            let mut s = [0, 1, 2, 3, 4].map(|_| EsnState::new(&t, Isa::Baseline));
             let w: Vec<f32> = (0..s[0].x.len())
                 .map(|_| rng.random_range(-1.0..1.0))
                 .collect();
@@ -1938,22 +2021,38 @@ mod tests {
                         }
                     })
                 });
-                s[0].update_by::<8>(&sensors);
-                s[1].update_by::<4>(&sensors);
-                s[2].update_by::<2>(&sensors);
-                let bits = |st: &EsnState| -> Vec<u32> {
-                    st.x.iter().flat_map(|v| v.0.map(f32::to_bits)).collect()
+                s[0].update_by::<8, LANES>(&sensors);
+                s[1].update_by::<4, LANES>(&sensors);
+                s[2].update_by::<2, LANES>(&sensors);
+                s[3].update_by::<8, NARROW>(&sensors);
+                s[4].update_by::<4, NARROWEST>(&sensors);
+                let bits = |st: &EsnState, width: usize| -> Vec<u32> {
+                    let first = |v: &Aligned| v.0.map(f32::to_bits)[..width].to_vec();
+                    st.x.iter().flat_map(first).collect()
                 };
-                assert_eq!(bits(&s[0]), bits(&s[1]), "step {step}, 4 rows a pass");
-                assert_eq!(bits(&s[0]), bits(&s[2]), "step {step}, 2 rows a pass");
+                let all = bits(&s[0], LANES);
+                assert_eq!(all, bits(&s[1], LANES), "step {step}, 4 rows a pass");
+                assert_eq!(all, bits(&s[2], LANES), "step {step}, 2 rows a pass");
+                let narrow = bits(&s[0], NARROW);
+                assert_eq!(narrow, bits(&s[3], NARROW), "step {step}, 8 lanes");
+                let narrowest = bits(&s[0], NARROWEST);
+                assert_eq!(narrowest, bits(&s[4], NARROWEST), "step {step}, 4 lanes");
                 let out = [
-                    s[0].readout_by::<f32, 16>(&w),
-                    s[0].readout_by::<f32, 8>(&w),
-                    s[0].readout_by::<f32, 4>(&w),
+                    s[0].readout_by::<f32, 16, LANES>(&w),
+                    s[0].readout_by::<f32, 8, LANES>(&w),
+                    s[0].readout_by::<f32, 4, LANES>(&w),
+                    s[3].readout_by::<f32, 8, NARROW>(&w),
+                    s[4].readout_by::<f32, 4, NARROWEST>(&w),
                 ]
                 .map(|o| o.map(f32::to_bits));
                 assert_eq!(out[0], out[1], "step {step}, 8 lanes a pass");
                 assert_eq!(out[0], out[2], "step {step}, 4 lanes a pass");
+                assert_eq!(out[0][..NARROW], out[3][..NARROW], "step {step}, 8 lanes");
+                assert_eq!(
+                    out[0][..NARROWEST],
+                    out[4][..NARROWEST],
+                    "step {step}, 4 lanes"
+                );
             }
             // The state moved away from zero (the comparison is not of zeros).
             assert!(s[0].x.iter().any(|v| v.0.iter().any(|&x| x.abs() > 0.1)));
