@@ -276,8 +276,9 @@ impl Isa {
 /// Reservoir rows a pass of [`EsnState::update`] sums together, and lanes a
 /// pass of [`EsnState::readout`] covers, for `isa` and the first `width`
 /// lanes stepped ([`LANES`], or fewer at the end of a pooled batch): eight
-/// accumulator registers either way (at most [`ROWS`] rows). Eight independent additions hide the latency of
-/// each (two adders, 3-4 cycles), and eight leave room for the operands in
+/// accumulator registers either way (at most [`ROWS`] rows). Eight
+/// independent additions hide the latency of each (two adders, 3-4
+/// cycles), and eight leave room for the operands in
 /// a file of sixteen registers: with AVX2, eight rows of sixteen lanes were
 /// sixteen `ymm` accumulators, the whole file, and the loops spilled them
 /// to the stack. How the work is split changes no operation on a lane.
@@ -1033,21 +1034,24 @@ fn pooled_body(
         }
         // Once the tasks run out, lanes idle; when few enough are busy,
         // they move into the first lanes and the steps run narrower.
-        let busy = slots.iter().filter(|s| s.is_some()).count();
-        let narrower = [NARROWEST, NARROW].into_iter().find(|&w| busy <= w);
-        if let Some(w) = narrower.filter(|&w| w < width) {
-            let mut free = (0..w)
-                .filter(|&l| slots[l].is_none())
-                .collect::<Vec<_>>()
-                .into_iter();
-            for l in w..width {
-                if slots[l].is_some() {
-                    let to = free.next().expect("as many free lanes as busy ones beyond");
-                    slots[to] = slots[l].take();
-                    pool.move_lane(l, to);
+        if width > NARROWEST {
+            let busy = slots.iter().filter(|s| s.is_some()).count();
+            let narrower = [NARROWEST, NARROW].into_iter().find(|&w| busy <= w);
+            if let Some(w) = narrower.filter(|&w| w < width) {
+                // At most `w` busy lanes: lanes `0..w` have a free one for
+                // each busy lane beyond.
+                let mut to = 0;
+                for l in w..width {
+                    if slots[l].is_some() {
+                        while slots[to].is_some() {
+                            to += 1;
+                        }
+                        slots[to] = slots[l].take();
+                        pool.move_lane(l, to);
+                    }
                 }
+                width = w;
             }
-            width = w;
         }
     }
     outcomes
