@@ -495,9 +495,30 @@ where
     Ok(())
 }
 
-/// Write the report of `dir`: `table1.md`, `table1.csv`, `figure6.png`,
-/// `figure6.svg`, and `trajectories-<config>.png` of each configuration's
-/// best champion. Returns the files written.
+/// Each configuration's final tests, one per finished run (those with a
+/// champion file), configurations in name order.
+pub fn final_tests(
+    results: &BTreeMap<String, Vec<RunResult>>,
+) -> BTreeMap<String, Vec<crate::run::stats::TestStats>> {
+    results
+        .iter()
+        .map(|(name, runs)| {
+            let finals: Vec<_> = runs
+                .iter()
+                .filter_map(|r| r.champion.as_ref())
+                .map(|c| c.final_test.clone())
+                .collect();
+            (name.clone(), finals)
+        })
+        .filter(|(_, finals)| !finals.is_empty())
+        .collect()
+}
+
+/// Write the report of `dir`: `table1.md`, `table1.csv`, with two or more
+/// configurations `comparisons.md` and `comparisons.csv` (their pairwise
+/// tests, [`crate::compare`]), `figure6.png`, `figure6.svg`, and
+/// `trajectories-<config>.png` of each configuration's best champion.
+/// Returns the files written.
 pub fn write_report(dir: &Path) -> Result<Vec<PathBuf>> {
     let results = read_results(dir)?;
     if results.is_empty() {
@@ -514,6 +535,16 @@ pub fn write_report(dir: &Path) -> Result<Vec<PathBuf>> {
     let csv = dir.join("table1.csv");
     std::fs::write(&csv, table1_csv(&rows))?;
     written.push(csv);
+    let finals = final_tests(&results);
+    if finals.len() >= 2 {
+        let pairs = crate::compare::compare(&finals);
+        let md = dir.join("comparisons.md");
+        std::fs::write(&md, crate::compare::comparisons_markdown(&pairs))?;
+        written.push(md);
+        let csv = dir.join("comparisons.csv");
+        std::fs::write(&csv, crate::compare::comparisons_csv(&pairs))?;
+        written.push(csv);
+    }
     let png = dir.join("figure6.png");
     figure6(
         BitMapBackend::new(&png, (1800, 520)).into_drawing_area(),

@@ -198,6 +198,71 @@ fn presets_lists_every_preset() {
 }
 
 #[test]
+fn report_compares_two_configurations() {
+    let root = scratch("compare");
+    let out = root.join("out");
+    for (name, kind) in [("tiny", "f_i"), ("tiny-fd", "f_d")] {
+        let cfg = root.join(format!("{name}.toml"));
+        let text = CONFIG
+            .replace("budget = 12000", "budget = 1000")
+            .replace("name = \"tiny\"", &format!("name = \"{name}\""))
+            .replace("kind = \"f_i\"", &format!("kind = \"{kind}\""));
+        std::fs::write(&cfg, text).unwrap();
+        // Each run in its own folder (an --out holds one plan), then the
+        // configurations side by side, as `table1` leaves them.
+        let own = root.join(name);
+        run_ok(&[
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--runs",
+            "3",
+            "--out",
+            own.to_str().unwrap(),
+        ]);
+        std::fs::create_dir_all(&out).unwrap();
+        std::fs::rename(own.join(name), out.join(name)).unwrap();
+    }
+    let listed = run_ok(&["report", out.to_str().unwrap()]);
+    for f in ["comparisons.md", "comparisons.csv"] {
+        assert!(
+            out.join(f).exists() && listed.contains(f),
+            "{f} written and listed"
+        );
+    }
+    let csv = std::fs::read_to_string(out.join("comparisons.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some(master::compare::COMPARISONS_CSV_HEADER));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    // One pair, on every measure that both configurations define (the time
+    // to target only if a run of each reached the target).
+    for m in ["success", "stay", "direct"] {
+        let row = rows
+            .iter()
+            .find(|r| r[0] == m)
+            .unwrap_or_else(|| panic!("no {m} row in\n{csv}"));
+        assert_eq!(
+            (row[1], row[2], row[3], row[4]),
+            ("tiny", "tiny-fd", "3", "3")
+        );
+        let p: f64 = row[9].parse().unwrap();
+        let a12: f64 = row[8].parse().unwrap();
+        assert!(
+            (0.0..=1.0).contains(&p) && (0.0..=1.0).contains(&a12),
+            "{row:?}"
+        );
+    }
+    let md = std::fs::read_to_string(out.join("comparisons.md")).unwrap();
+    assert!(md.contains("| tiny | tiny-fd | 3 | 3 |"), "{md}");
+    // One configuration alone: nothing to compare, no file.
+    let single = root.join("single");
+    std::fs::create_dir_all(&single).unwrap();
+    std::fs::rename(out.join("tiny"), single.join("tiny")).unwrap();
+    let listed = run_ok(&["report", single.to_str().unwrap()]);
+    assert!(!single.join("comparisons.md").exists() && !listed.contains("comparisons"));
+}
+
+#[test]
 fn report_regenerates_from_result_files() {
     let root = scratch("report");
     let cfg = root.join("tiny.toml");
