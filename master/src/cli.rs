@@ -21,7 +21,7 @@ Examples:
   master run --workers node1:50051,node2:50051 --token-file token
   master table1 --runs 11 --budget 200000     # the paper's Table I, then the report
   master resume results                        # continue an interrupted run or table1
-  master report results                        # tables and figures from the result files
+  master report results                        # tables, tests and figures from the result files
   master replay results/esn-fi-vickrey/run-0/champion.json --mazes 4 --out replay.png
   master presets                               # the presets, one line each";
 
@@ -41,7 +41,12 @@ pub enum Command {
     Run(RunArgs),
     /// Run the paper's five Table I configurations, then write the report.
     Table1(Table1Args),
-    /// Regenerate tables and figures from the result files in DIR.
+    /// Regenerate tables, tests and figures from the result files in DIR.
+    ///
+    /// Table I (table1.md, .csv), figure 6, each configuration's
+    /// trajectories and, with two or more configurations, their pairwise
+    /// tests (comparisons.md, .csv: Mann-Whitney U, Vargha-Delaney A12,
+    /// Holm's adjustment).
     Report {
         /// The folder given to `--out`.
         dir: PathBuf,

@@ -316,11 +316,18 @@ pub fn comparisons_csv(rows: &[Comparison]) -> String {
     s
 }
 
+/// A p-value cut (not rounded) to three significant digits, so that a value
+/// shown below 0.05 is below it (0.04998 shows as 0.0499, not 0.0500);
+/// below 0.001 in exponent form.
 fn p_text(p: f64) -> String {
     if p < 1e-3 {
-        format!("{p:.1e}")
+        format!("{p:.2e}")
     } else {
-        format!("{p:.3}")
+        let decimals = (2.0 - p.log10().floor()).max(0.0) as i32;
+        let scale = 10f64.powi(decimals);
+        // The factor keeps a p-value that is a short decimal (0.5, 1) whole.
+        let cut = (p * scale * (1.0 + 1e-12)).floor() / scale;
+        format!("{cut:.prec$}", prec = decimals as usize)
     }
 }
 
@@ -338,8 +345,9 @@ pub fn comparisons_markdown(rows: &[Comparison]) -> String {
          0.5 is no effect, 0.71 or 0.29 a large one), the two-sided \
          Mann–Whitney U p-value (exact without ties, normal approximation \
          with ties), and that p-value after Holm's adjustment over the \
-         measure's pairs. \"Better\" names the better configuration where \
-         the adjusted p-value is below 0.05.\n",
+         measure's pairs, p-values cut to three digits. \"Better\" names \
+         the better configuration where the adjusted p-value is below \
+         0.05.\n",
     );
     for m in MEASURES {
         let mine: Vec<&Comparison> = rows.iter().filter(|r| r.measure == m.key).collect();
@@ -466,6 +474,18 @@ mod tests {
         );
         assert_eq!(c[0], 1);
         assert_eq!(c[2500], 1);
+    }
+
+    #[test]
+    fn p_values_print_cut_to_three_significant_digits() {
+        assert_eq!(p_text(0.049_977_9), "0.0499");
+        assert_eq!(p_text(0.05), "0.0500");
+        assert_eq!(p_text(0.049_56), "0.0495");
+        assert_eq!(p_text(0.532_9), "0.532");
+        assert_eq!(p_text(0.5), "0.500");
+        assert_eq!(p_text(1.0), "1.00");
+        assert_eq!(p_text(0.001_288), "0.00128");
+        assert_eq!(p_text(5.528e-4), "5.53e-4");
     }
 
     #[test]
