@@ -22,6 +22,7 @@ Examples:
   master table1 --runs 11 --budget 200000     # the paper's Table I, then the report
   master resume results                        # continue an interrupted run or table1
   master report results                        # tables, tests and figures from the result files
+  master compare results-a results-b           # pairwise tests across result folders
   master replay results/esn-fi-vickrey/run-0/champion.json --mazes 4 --out replay.png
   master presets                               # the presets, one line each";
 
@@ -50,6 +51,23 @@ pub enum Command {
     Report {
         /// The folder given to `--out`.
         dir: PathBuf,
+    },
+    /// Test the configurations of one or more result folders against each
+    /// other.
+    ///
+    /// For every pair of configurations found in the folders (each given to
+    /// `--out` of a `run` or `table1`): Mann-Whitney U, Vargha-Delaney A12
+    /// and Holm's adjustment on success, stay, direct and time to target,
+    /// as `report` writes them to comparisons.md. Printed as Markdown;
+    /// with --out also written as comparisons.md and comparisons.csv.
+    #[command(after_help = "Example:\n  master compare results-esn results-mlp --out compared")]
+    Compare {
+        /// Result folders; their configurations' names must differ.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Also write comparisons.md and comparisons.csv into this folder.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Continue an interrupted `run` or `table1` from its checkpoints.
     Resume {
@@ -260,6 +278,20 @@ fn dispatch(cli: Cli) -> Result<()> {
             let written = crate::report::write_report(&dir)?;
             for p in written {
                 println!("wrote {}", p.display());
+            }
+            Ok(())
+        }
+        Command::Compare { dirs, out } => {
+            let rows = crate::report::compare_dirs(&dirs)?;
+            print!("{}", crate::compare::comparisons_markdown(&rows));
+            if let Some(out) = out {
+                std::fs::create_dir_all(&out)
+                    .with_context(|| format!("cannot create {}", out.display()))?;
+                let md = out.join("comparisons.md");
+                std::fs::write(&md, crate::compare::comparisons_markdown(&rows))?;
+                let csv = out.join("comparisons.csv");
+                std::fs::write(&csv, crate::compare::comparisons_csv(&rows))?;
+                println!("\nwrote {}\nwrote {}", md.display(), csv.display());
             }
             Ok(())
         }

@@ -514,6 +514,42 @@ pub fn final_tests(
         .collect()
 }
 
+/// The pairwise comparisons of every configuration in `dirs` (result
+/// folders), as `write_report` makes them for one folder. An error names a
+/// configuration found in two folders, a folder with no finished run, and
+/// fewer than two configurations in all.
+pub fn compare_dirs(dirs: &[PathBuf]) -> Result<Vec<crate::compare::Comparison>> {
+    let mut all = BTreeMap::new();
+    let mut from: BTreeMap<String, &PathBuf> = BTreeMap::new();
+    for dir in dirs {
+        let finals = final_tests(&read_results(dir)?);
+        if finals.is_empty() {
+            bail!(
+                "{} holds no finished run (<config>/run-<k>/champion.json)",
+                dir.display()
+            );
+        }
+        for (name, tests) in finals {
+            if let Some(first) = from.get(&name) {
+                bail!(
+                    "configuration {name} is in both {} and {}; compare folders whose configurations differ",
+                    first.display(),
+                    dir.display()
+                );
+            }
+            from.insert(name.clone(), dir);
+            all.insert(name, tests);
+        }
+    }
+    if all.len() < 2 {
+        bail!(
+            "nothing to compare: the folders hold one configuration ({}); give folders with two or more",
+            all.keys().cloned().collect::<Vec<_>>().join(", ")
+        );
+    }
+    Ok(crate::compare::compare(&all))
+}
+
 /// Write the report of `dir`: `table1.md`, `table1.csv`, with two or more
 /// configurations `comparisons.md` and `comparisons.csv` (their pairwise
 /// tests, [`crate::compare`]), `figure6.png`, `figure6.svg`, and

@@ -220,8 +220,40 @@ fn report_compares_two_configurations() {
             "--out",
             own.to_str().unwrap(),
         ]);
+    }
+    // `compare` across the two folders, before they are merged.
+    let (a, b) = (root.join("tiny"), root.join("tiny-fd"));
+    let compared = root.join("compared");
+    let said = run_ok(&[
+        "compare",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        compared.to_str().unwrap(),
+    ]);
+    assert!(said.starts_with("# Pairwise comparisons"), "{said}");
+    // Errors name the problem: one configuration alone, the same twice.
+    for (args, want) in [
+        (vec!["compare", a.to_str().unwrap()], "nothing to compare"),
+        (
+            vec!["compare", a.to_str().unwrap(), a.to_str().unwrap()],
+            "configuration tiny is in both",
+        ),
+        (
+            vec!["compare", a.to_str().unwrap(), root.to_str().unwrap()],
+            "holds no finished run",
+        ),
+    ] {
+        let out = Command::new(MASTER).args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains(want),
+            "{args:?}: {err}"
+        );
+    }
+    for name in ["tiny", "tiny-fd"] {
         std::fs::create_dir_all(&out).unwrap();
-        std::fs::rename(own.join(name), out.join(name)).unwrap();
+        std::fs::rename(root.join(name).join(name), out.join(name)).unwrap();
     }
     let listed = run_ok(&["report", out.to_str().unwrap()]);
     for f in ["comparisons.md", "comparisons.csv"] {
@@ -254,6 +286,15 @@ fn report_compares_two_configurations() {
     }
     let md = std::fs::read_to_string(out.join("comparisons.md")).unwrap();
     assert!(md.contains("| tiny | tiny-fd | 3 | 3 |"), "{md}");
+    // The same tests from the two folders as from the merged one.
+    for f in ["comparisons.md", "comparisons.csv"] {
+        assert_eq!(
+            std::fs::read(compared.join(f)).unwrap(),
+            std::fs::read(out.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    assert!(said.contains(&md), "compare prints the Markdown");
     // One configuration alone: nothing to compare, no file.
     let single = root.join("single");
     std::fs::create_dir_all(&single).unwrap();
