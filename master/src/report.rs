@@ -495,6 +495,97 @@ where
     Ok(())
 }
 
+/// `runs.png`: each run's champion on each measure of
+/// [`crate::compare::MEASURES`], one dot per run and a bar at the median,
+/// one column per configuration (colours as in figure 6): the spread that
+/// `comparisons.md` tests.
+pub fn runs_figure<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    finals: &BTreeMap<String, Vec<crate::run::stats::TestStats>>,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    common::draw::ensure_font().map_err(|e| anyhow::anyhow!("{e}"))?;
+    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("{e:?}");
+    let names: Vec<&String> = finals.keys().collect();
+    let k = names.len() as f64;
+    let panels = root.split_evenly((2, 2));
+    for (panel, m) in panels.iter().zip(crate::compare::MEASURES) {
+        let columns: Vec<Vec<f64>> = names
+            .iter()
+            .map(|n| {
+                let mut v: Vec<f64> = finals[*n]
+                    .iter()
+                    .map(m.value)
+                    .filter(|v| v.is_finite())
+                    .collect();
+                v.sort_by(f64::total_cmp);
+                v
+            })
+            .collect();
+        let top = if m.key == "time" {
+            columns.iter().flatten().fold(1.0f64, |a, &b| a.max(b)) * 1.1
+        } else {
+            100.0
+        };
+        let title = match m.key {
+            "success" => "success (%)",
+            "stay" => "stay (%)",
+            "direct" => "direct (%)",
+            _ => "time to target (steps)",
+        };
+        let mut chart = ChartBuilder::on(panel)
+            .caption(format!("{title}: each run's champion"), ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(50)
+            .build_cartesian_2d(-0.5f64..k - 0.5, 0.0..top)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .max_light_lines(1)
+            .x_labels(names.len() * 2 + 1)
+            .x_label_formatter(&|x| {
+                let i = x.round();
+                if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < names.len() {
+                    names[i as usize].clone()
+                } else {
+                    String::new()
+                }
+            })
+            .label_style(("sans-serif", 13))
+            .draw()
+            .map_err(e)?;
+        for (i, v) in columns.iter().enumerate() {
+            let c = PALETTE[i % PALETTE.len()];
+            let x = i as f64;
+            // Sorted values spread across the column, so that equal ones
+            // stay apart.
+            let n = v.len().max(1) as f64;
+            chart
+                .draw_series(v.iter().enumerate().map(|(j, &y)| {
+                    let dx = 0.5 * ((j as f64 + 0.5) / n - 0.5);
+                    Circle::new((x + dx, y), 4, c.filled())
+                }))
+                .map_err(e)?;
+            if !v.is_empty() {
+                let med = quantile(v, 0.5);
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![(x - 0.35, med), (x + 0.35, med)],
+                        BLACK.stroke_width(2),
+                    )))
+                    .map_err(e)?;
+            }
+        }
+    }
+    root.present().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    Ok(())
+}
+
 /// Each configuration's final tests, one per finished run (those with a
 /// champion file), configurations in name order.
 pub fn final_tests(
@@ -552,7 +643,7 @@ pub fn compare_dirs(dirs: &[PathBuf]) -> Result<Vec<crate::compare::Comparison>>
 
 /// Write the report of `dir`: `table1.md`, `table1.csv`, with two or more
 /// configurations `comparisons.md` and `comparisons.csv` (their pairwise
-/// tests, [`crate::compare`]), `figure6.png`, `figure6.svg`, and
+/// tests, [`crate::compare`]) and `runs.png` ([`runs_figure`]), `figure6.png`, `figure6.svg`, and
 /// `trajectories-<config>.png` of each configuration's best champion.
 /// Returns the files written.
 pub fn write_report(dir: &Path) -> Result<Vec<PathBuf>> {
@@ -580,6 +671,12 @@ pub fn write_report(dir: &Path) -> Result<Vec<PathBuf>> {
         let csv = dir.join("comparisons.csv");
         std::fs::write(&csv, crate::compare::comparisons_csv(&pairs))?;
         written.push(csv);
+        let png = dir.join("runs.png");
+        runs_figure(
+            BitMapBackend::new(&png, (1400, 900)).into_drawing_area(),
+            &finals,
+        )?;
+        written.push(png);
     }
     let png = dir.join("figure6.png");
     figure6(

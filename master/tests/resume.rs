@@ -256,12 +256,14 @@ fn report_compares_two_configurations() {
         std::fs::rename(root.join(name).join(name), out.join(name)).unwrap();
     }
     let listed = run_ok(&["report", out.to_str().unwrap()]);
-    for f in ["comparisons.md", "comparisons.csv"] {
+    for f in ["comparisons.md", "comparisons.csv", "runs.png"] {
         assert!(
             out.join(f).exists() && listed.contains(f),
             "{f} written and listed"
         );
     }
+    let png = std::fs::read(out.join("runs.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
     let csv = std::fs::read_to_string(out.join("comparisons.csv")).unwrap();
     let mut lines = csv.lines();
     assert_eq!(lines.next(), Some(master::compare::COMPARISONS_CSV_HEADER));
@@ -301,6 +303,7 @@ fn report_compares_two_configurations() {
     std::fs::rename(out.join("tiny"), single.join("tiny")).unwrap();
     let listed = run_ok(&["report", single.to_str().unwrap()]);
     assert!(!single.join("comparisons.md").exists() && !listed.contains("comparisons"));
+    assert!(!single.join("runs.png").exists() && !listed.contains("runs.png"));
 }
 
 #[test]
