@@ -287,11 +287,10 @@ fn dispatch(cli: Cli) -> Result<()> {
             if let Some(out) = out {
                 std::fs::create_dir_all(&out)
                     .with_context(|| format!("cannot create {}", out.display()))?;
-                let md = out.join("comparisons.md");
-                std::fs::write(&md, crate::compare::comparisons_markdown(&rows))?;
-                let csv = out.join("comparisons.csv");
-                std::fs::write(&csv, crate::compare::comparisons_csv(&rows))?;
-                println!("\nwrote {}\nwrote {}", md.display(), csv.display());
+                println!();
+                for p in crate::report::write_comparisons(&out, &rows)? {
+                    println!("wrote {}", p.display());
+                }
             }
             Ok(())
         }

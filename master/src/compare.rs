@@ -43,6 +43,8 @@ pub struct Measure {
     pub key: &'static str,
     /// Heading in `comparisons.md`.
     pub title: &'static str,
+    /// Axis title in `runs.png`.
+    pub label: &'static str,
     /// Whether a higher value is better.
     pub higher_is_better: bool,
     /// The value of one final test (NaN: left out).
@@ -58,24 +60,28 @@ pub const MEASURES: &[Measure] = &[
     Measure {
         key: "success",
         title: "Success (% of the fresh mazes in which the champion reached the target)",
+        label: "success (%)",
         higher_is_better: true,
         value: |t| 100.0 * t.success,
     },
     Measure {
         key: "stay",
         title: "Stay (% of the fresh mazes in which it was in the target at the end)",
+        label: "stay (%)",
         higher_is_better: true,
         value: |t| 100.0 * t.stay,
     },
     Measure {
         key: "direct",
         title: "Direct (% of the fresh mazes in which it reached the target without entering another branch)",
+        label: "direct (%)",
         higher_is_better: true,
         value: |t| 100.0 * t.direct,
     },
     Measure {
         key: "time",
         title: "Time to target (steps, over the mazes where it reached it)",
+        label: "time to target (steps)",
         higher_is_better: false,
         value: |t| t.time_mean,
     },
@@ -221,6 +227,12 @@ pub struct Comparison {
     pub better: Option<String>,
 }
 
+fn median(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    quantile(&v, 0.5)
+}
+
 /// Every pair of `finals` (configuration → its runs' final tests) on every
 /// measure, configurations in name order, measures in [`MEASURES`] order.
 /// Pairs where a side has no defined value are left out.
@@ -244,11 +256,6 @@ pub fn compare(finals: &BTreeMap<String, Vec<TestStats>>) -> Vec<Comparison> {
                 let (x, y) = (&values[i], &values[j]);
                 let Some(t) = mann_whitney(x, y) else {
                     continue;
-                };
-                let median = |v: &[f64]| {
-                    let mut v = v.to_vec();
-                    v.sort_by(f64::total_cmp);
-                    quantile(&v, 0.5)
                 };
                 rows.push(Comparison {
                     measure: m.key,

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use plotters::prelude::*;
 
-use crate::run::stats::{mean_sd, quantile};
+use crate::run::stats::{mean_sd, quantile, TestStats};
 use crate::run::ChampionFile;
 
 /// The paper's Table I, by our configuration name: fitness best, median;
@@ -176,22 +176,14 @@ fn best_median_mean_sd(mut xs: Vec<f64>, higher_is_best: bool) -> [f64; 4] {
     [best, quantile(&xs, 0.5), m, sd]
 }
 
-/// The Table I rows of every configuration with finished runs.
-pub fn table1_rows(results: &BTreeMap<String, Vec<RunResult>>) -> Vec<Table1Row> {
+/// The Table I rows of every configuration with finished runs, from their
+/// final tests ([`final_tests`]).
+pub fn table1_rows(finals: &BTreeMap<String, Vec<TestStats>>) -> Vec<Table1Row> {
     let mut rows = Vec::new();
-    for (name, runs) in results {
-        let finals: Vec<_> = runs
-            .iter()
-            .filter_map(|r| r.champion.as_ref())
-            .map(|c| &c.final_test)
-            .collect();
-        if finals.is_empty() {
-            continue;
-        }
+    for (name, finals) in finals {
         let fit = best_median_mean_sd(finals.iter().map(|t| t.fitness).collect(), false);
-        let pct = |f: &dyn Fn(&crate::run::stats::TestStats) -> f64| {
-            finals.iter().map(|t| 100.0 * f(t)).collect::<Vec<_>>()
-        };
+        let pct =
+            |f: &dyn Fn(&TestStats) -> f64| finals.iter().map(|t| 100.0 * f(t)).collect::<Vec<_>>();
         let success = best_median_mean_sd(pct(&|t| t.success), true);
         let time = best_median_mean_sd(finals.iter().map(|t| t.time_mean).collect(), false);
         let stay = best_median_mean_sd(pct(&|t| t.stay), true);
@@ -501,7 +493,7 @@ where
 /// `comparisons.md` tests.
 pub fn runs_figure<DB: DrawingBackend>(
     root: DrawingArea<DB, plotters::coord::Shift>,
-    finals: &BTreeMap<String, Vec<crate::run::stats::TestStats>>,
+    finals: &BTreeMap<String, Vec<TestStats>>,
 ) -> Result<()>
 where
     DB::ErrorType: 'static,
@@ -530,14 +522,11 @@ where
         } else {
             100.0
         };
-        let title = match m.key {
-            "success" => "success (%)",
-            "stay" => "stay (%)",
-            "direct" => "direct (%)",
-            _ => "time to target (steps)",
-        };
         let mut chart = ChartBuilder::on(panel)
-            .caption(format!("{title}: each run's champion"), ("sans-serif", 18))
+            .caption(
+                format!("{}: each run's champion", m.label),
+                ("sans-serif", 18),
+            )
             .margin(12)
             .x_label_area_size(36)
             .y_label_area_size(50)
@@ -588,9 +577,7 @@ where
 
 /// Each configuration's final tests, one per finished run (those with a
 /// champion file), configurations in name order.
-pub fn final_tests(
-    results: &BTreeMap<String, Vec<RunResult>>,
-) -> BTreeMap<String, Vec<crate::run::stats::TestStats>> {
+pub fn final_tests(results: &BTreeMap<String, Vec<RunResult>>) -> BTreeMap<String, Vec<TestStats>> {
     results
         .iter()
         .map(|(name, runs)| {
@@ -641,11 +628,23 @@ pub fn compare_dirs(dirs: &[PathBuf]) -> Result<Vec<crate::compare::Comparison>>
     Ok(crate::compare::compare(&all))
 }
 
-/// Write the report of `dir`: `table1.md`, `table1.csv`, with two or more
-/// configurations `comparisons.md` and `comparisons.csv` (their pairwise
-/// tests, [`crate::compare`]) and `runs.png` ([`runs_figure`]), `figure6.png`, `figure6.svg`, and
-/// `trajectories-<config>.png` of each configuration's best champion.
-/// Returns the files written.
+/// Write `comparisons.md` and `comparisons.csv` of `rows` into `dir`;
+/// returns the two paths.
+pub fn write_comparisons(dir: &Path, rows: &[crate::compare::Comparison]) -> Result<[PathBuf; 2]> {
+    let md = dir.join("comparisons.md");
+    std::fs::write(&md, crate::compare::comparisons_markdown(rows))
+        .with_context(|| format!("cannot write {}", md.display()))?;
+    let csv = dir.join("comparisons.csv");
+    std::fs::write(&csv, crate::compare::comparisons_csv(rows))
+        .with_context(|| format!("cannot write {}", csv.display()))?;
+    Ok([md, csv])
+}
+
+/// Write the report of `dir`: `table1.md`, `table1.csv`; with two or more
+/// configurations `comparisons.md`, `comparisons.csv` (their pairwise
+/// tests, [`crate::compare`]) and `runs.png` ([`runs_figure`]);
+/// `figure6.png`, `figure6.svg`, and `trajectories-<config>.png` of each
+/// configuration's best champion. Returns the files written.
 pub fn write_report(dir: &Path) -> Result<Vec<PathBuf>> {
     let results = read_results(dir)?;
     if results.is_empty() {
@@ -655,22 +654,16 @@ pub fn write_report(dir: &Path) -> Result<Vec<PathBuf>> {
         );
     }
     let mut written = Vec::new();
-    let rows = table1_rows(&results);
+    let finals = final_tests(&results);
+    let rows = table1_rows(&finals);
     let md = dir.join("table1.md");
     std::fs::write(&md, table1_markdown(&rows))?;
     written.push(md);
     let csv = dir.join("table1.csv");
     std::fs::write(&csv, table1_csv(&rows))?;
     written.push(csv);
-    let finals = final_tests(&results);
     if finals.len() >= 2 {
-        let pairs = crate::compare::compare(&finals);
-        let md = dir.join("comparisons.md");
-        std::fs::write(&md, crate::compare::comparisons_markdown(&pairs))?;
-        written.push(md);
-        let csv = dir.join("comparisons.csv");
-        std::fs::write(&csv, crate::compare::comparisons_csv(&pairs))?;
-        written.push(csv);
+        written.extend(write_comparisons(dir, &crate::compare::compare(&finals))?);
         let png = dir.join("runs.png");
         runs_figure(
             BitMapBackend::new(&png, (1400, 900)).into_drawing_area(),
@@ -803,7 +796,7 @@ pub fn replay(
     )
     .map_err(|e| anyhow::anyhow!("testing the champion: {e}"))?
     .remove(0);
-    let t = crate::run::stats::TestStats::from_outcomes(&eval.outcomes, eval.fitness);
+    let t = TestStats::from_outcomes(&eval.outcomes, eval.fitness);
     Ok(Some(format!(
         "test on {test} fresh {} mazes (seed {seed}): success {:.1}%, stay {:.1}%, direct {:.1}%, time to target {}, fitness {:.4}",
         if fixed { "fixed" } else { "stochastic" },
