@@ -24,7 +24,8 @@ Examples:
   master report results                        # tables, tests and figures from the result files
   master compare results-a results-b           # pairwise tests across result folders
   master replay results/esn-fi-vickrey/run-0/champion.json --mazes 4 --out replay.png
-  master presets                               # the presets, one line each";
+  master presets                               # the presets, one line each
+  master presets esn-fd > my.toml              # a preset with every field, to edit";
 
 /// Memory-enhanced evolutionary robotics on the stochastic Tolman maze:
 /// evolve ESN, NEAT or MLP controllers, in-process or over a cluster.
@@ -98,8 +99,12 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// List the presets.
-    Presets,
+    /// List the presets; with a NAME, print that preset with every field
+    /// filled in (a template for `run --config`).
+    Presets {
+        /// A preset to print in full, defaults included.
+        name: Option<String>,
+    },
     /// Measure ns per robot-step, optimiser overheads and (with --workers)
     /// the farm's throughput against in-process.
     Bench(crate::bench::BenchArgs),
@@ -214,11 +219,15 @@ pub fn main() -> std::process::ExitCode {
 fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Bench(args) => crate::bench::run(&args),
-        Command::Presets => {
+        Command::Presets { name: None } => {
             for (name, _) in PRESETS {
                 let cfg = RunConfig::preset(name)?;
                 println!("{name:<20} {}", cfg.description);
             }
+            Ok(())
+        }
+        Command::Presets { name: Some(name) } => {
+            print!("{}", RunConfig::preset(&name)?.template()?);
             Ok(())
         }
         Command::Run(args) => {

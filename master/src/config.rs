@@ -47,6 +47,8 @@ pub enum ConfigError {
         allowed: String,
         value: String,
     },
+    #[error("cannot write configuration {name} as TOML: {message}")]
+    Template { name: String, message: String },
     #[error("cannot read config file {path}: {source}")]
     Io {
         path: String,
@@ -239,6 +241,22 @@ impl RunConfig {
         Self::from_toml_str(text, &format!("preset {name}"))
     }
 
+    /// The configuration as a file with every field written out, defaults
+    /// included, under a comment saying how to use it: what `master
+    /// presets NAME` prints. Reading it back gives `self` again.
+    pub fn template(&self) -> Result<String, ConfigError> {
+        let body = toml::to_string(self).map_err(|e| ConfigError::Template {
+            name: self.name.clone(),
+            message: e.to_string(),
+        })?;
+        Ok(format!(
+            "# {}: {}\n# Every field, defaults included. Edit, rename (`name` names the\n\
+             # results folder) and run with `master run --config FILE`.\n{body}",
+            self.name,
+            self.description.replace('\n', " ")
+        ))
+    }
+
     /// A configuration file.
     pub fn from_file(path: &std::path::Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
@@ -372,6 +390,27 @@ mod tests {
         }
         for name in TABLE1 {
             assert!(RunConfig::preset(name).is_ok());
+        }
+    }
+
+    #[test]
+    fn every_preset_template_holds_the_defaults_and_reads_back_as_the_preset() {
+        for (name, text) in PRESETS {
+            let cfg = RunConfig::preset(name).unwrap();
+            let template = cfg.template().unwrap();
+            let back = RunConfig::from_toml_str(&template, "template")
+                .unwrap_or_else(|e| panic!("{name}'s template: {e}"));
+            assert_eq!(back, cfg, "{name}'s template reads back as the preset");
+            assert!(template.starts_with(&format!("# {name}: ")), "{template}");
+            // Fields the preset files leave to their defaults are written out.
+            for field in [
+                "[experiment.maze]",
+                "[experiment.robot]",
+                "monitor_every = ",
+            ] {
+                assert!(!text.contains(field), "{name}'s file sets {field}");
+                assert!(template.contains(field), "{name}'s template lacks {field}");
+            }
         }
     }
 

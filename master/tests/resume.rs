@@ -178,6 +178,26 @@ fn unknown_preset_and_bad_config_are_clear_errors() {
 }
 
 #[test]
+fn presets_name_prints_a_template_that_reads_back_and_unknown_names_are_refused() {
+    let out = run_ok(&["presets", "neat-fd"]);
+    let cfg = master::config::RunConfig::from_toml_str(&out, "printed").unwrap();
+    assert_eq!(cfg, master::config::RunConfig::preset("neat-fd").unwrap());
+    assert!(out.contains("[experiment.sensors]"), "{out}");
+
+    let bad = Command::new(MASTER)
+        .args(["presets", "nope"])
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("unknown preset `nope`") && err.contains("esn-fi-vickrey"),
+        "{err}"
+    );
+    assert!(bad.stdout.is_empty());
+}
+
+#[test]
 fn presets_lists_every_preset() {
     let out = run_ok(&["presets"]);
     for name in [
