@@ -402,14 +402,17 @@ mod tests {
                 .unwrap_or_else(|e| panic!("{name}'s template: {e}"));
             assert_eq!(back, cfg, "{name}'s template reads back as the preset");
             assert!(template.starts_with(&format!("# {name}: ")), "{template}");
-            // Fields the preset files leave to their defaults are written out.
+            // Every section is written out, those the file leaves to the
+            // defaults too (the default preset sets none of these).
             for field in [
                 "[experiment.maze]",
                 "[experiment.robot]",
                 "monitor_every = ",
             ] {
-                assert!(!text.contains(field), "{name}'s file sets {field}");
                 assert!(template.contains(field), "{name}'s template lacks {field}");
+                if *name == DEFAULT_PRESET {
+                    assert!(!text.contains(field), "{name}'s file sets {field}");
+                }
             }
         }
     }
