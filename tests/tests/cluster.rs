@@ -98,27 +98,41 @@ fn first_requests(farm: &Farm) -> u64 {
 
 #[test]
 fn a_small_job_goes_out_in_one_request_per_worker() {
-    // CMA-ES-sized jobs (19 genomes), far under `small_job` of compute.
-    // With `min_batch` zero, guided self-scheduling cuts a job into ever
-    // smaller batches (5, 4, 3, 2, ...: at least five requests, as four go
-    // out before any answer); split by speed it takes one per worker. The
-    // results are the in-process ones either way.
+    // CMA-ES-sized jobs (19 genomes, about a millisecond of compute). With
+    // `min_batch` zero, guided self-scheduling cuts a job into ever smaller
+    // batches (5, 4, 3, 2, ...: at least five requests, as four go out
+    // before any answer); split by speed it takes one per worker. The
+    // results are the in-process ones either way. The job counts as small
+    // by the workers' measured speeds, and this test runs beside the other
+    // tests' workers on two cores, which can slow the measurement by tens
+    // of times: so the threshold here is 10 s, not the default 40 ms, so
+    // that only the rule is tested, not the machine's load (the default is
+    // a tuning, documented on `FarmConfig::small_job`).
     let exp = small_experiment(60, 4, 12);
     let jobs: Vec<EvalJob> = (0..12).map(|g| job(&exp, g, 19)).collect();
     let expected = local(&jobs);
     let (a, b) = (one_thread_worker(), one_thread_worker());
     let mut counts = Vec::new();
-    for small_job in [Duration::from_millis(40), Duration::ZERO] {
+    for small_job in [Duration::from_secs(10), Duration::ZERO] {
         let mut farm = Farm::connect(FarmConfig {
             min_batch: Duration::ZERO,
             small_job,
             ..fast_config(vec![a.name(), b.name()])
         })
         .expect("farm");
-        // Two jobs to measure the workers' speeds, then ten counted.
-        for (j, want) in jobs[..2].iter().zip(&expected) {
-            let got = farm.evaluate(j).expect("warm-up evaluation");
-            assert_eq!(first_difference(&got, want), None, "warm-up vs in-process");
+        // Warm-up jobs until both workers have answered (their speeds
+        // measured), then ten counted. A job waits for no second worker: on
+        // a loaded machine one's handshake can end after the first jobs,
+        // and an unmeasured worker turns the split by speed off.
+        for round in 1.. {
+            for (j, want) in jobs[..2].iter().zip(&expected) {
+                let got = farm.evaluate(j).expect("warm-up evaluation");
+                assert_eq!(first_difference(&got, want), None, "warm-up vs in-process");
+            }
+            if [&a, &b].iter().all(|w| stats_of(&farm, w).evaluations > 0) {
+                break;
+            }
+            assert!(round < 50, "a worker answered nothing in 50 warm-up rounds");
         }
         let before = first_requests(&farm);
         for (j, want) in jobs[2..].iter().zip(&expected[2..]) {
