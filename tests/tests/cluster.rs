@@ -64,26 +64,31 @@ fn two_workers_give_the_in_process_results_and_the_one_worker_results() {
     let (a, b) = (one_thread_worker(), one_thread_worker());
     let mut two = Farm::connect(fast_config(vec![a.name(), b.name()])).expect("farm");
     let mut one = Farm::connect(fast_config(vec![a.name()])).expect("farm");
-    for (j, want) in jobs.iter().zip(&expected) {
-        let got2 = two.evaluate(j).expect("two-worker evaluation");
-        let got1 = one.evaluate(j).expect("one-worker evaluation");
-        assert_eq!(
-            first_difference(&got2, want),
-            None,
-            "two workers vs in-process"
-        );
-        assert_eq!(
-            first_difference(&got1, want),
-            None,
-            "one worker vs in-process"
-        );
-    }
-    // Both workers took part.
-    for w in [&a, &b] {
+    // The jobs again until both workers have taken part (a job waits for
+    // no second worker, and on a loaded machine one's handshake can end
+    // after the first jobs).
+    for round in 1.. {
+        for (j, want) in jobs.iter().zip(&expected) {
+            let got2 = two.evaluate(j).expect("two-worker evaluation");
+            let got1 = one.evaluate(j).expect("one-worker evaluation");
+            assert_eq!(
+                first_difference(&got2, want),
+                None,
+                "two workers vs in-process"
+            );
+            assert_eq!(
+                first_difference(&got1, want),
+                None,
+                "one worker vs in-process"
+            );
+        }
+        if [&a, &b].iter().all(|w| stats_of(&two, w).evaluations > 0) {
+            break;
+        }
         assert!(
-            stats_of(&two, w).evaluations > 0,
-            "{} got no work",
-            w.name()
+            round < 50,
+            "a worker got no work in 50 rounds: {:?}",
+            two.stats()
         );
     }
 }
