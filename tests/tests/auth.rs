@@ -87,10 +87,16 @@ fn no_token_or_a_wrong_one_is_unauthenticated_and_the_right_one_works() {
 
     // The farm with the token evaluates; without it, it never gets in.
     let exp = small_experiment(40, 2, 3);
+    // The served farm waits generously (a loaded machine's handshake is not a
+    // refusal); the refused one gives up quickly.
     let config = |token: Option<&str>| FarmConfig {
         workers: vec![addr.clone()],
+        worker_wait: if token.is_some() {
+            Duration::from_secs(30)
+        } else {
+            Duration::from_millis(800)
+        },
         token: token.map(str::to_string),
-        worker_wait: Duration::from_millis(800),
         backoff_min: Duration::from_millis(50),
         backoff_max: Duration::from_millis(200),
         ..FarmConfig::default()

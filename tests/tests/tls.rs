@@ -108,6 +108,14 @@ fn write(dir: &Path, name: &str, cert: &str, key: &str) -> Pem {
     pem
 }
 
+/// How long a master that must be refused waits before it gives up.
+const REFUSED_WAIT: Duration = Duration::from_millis(1500);
+
+/// How long a master that must be served waits for its worker: generous, so
+/// that a loaded machine's slow TLS handshake is not taken for a refusal (a
+/// served master never waits this long).
+const SERVED_WAIT: Duration = Duration::from_secs(30);
+
 fn scratch(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("it-tls-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -119,7 +127,7 @@ fn scratch(name: &str) -> PathBuf {
 fn config(workers: Vec<String>) -> FarmConfig {
     FarmConfig {
         workers,
-        worker_wait: Duration::from_millis(1500),
+        worker_wait: REFUSED_WAIT,
         connect_timeout: Duration::from_secs(2),
         backoff_min: Duration::from_millis(50),
         backoff_max: Duration::from_millis(200),
@@ -174,6 +182,7 @@ fn mutual_tls_admits_the_right_client_and_gives_the_in_process_results() {
             tls_ca: Some(ca.pem.cert.clone()),
             tls_cert: Some(client.cert.clone()),
             tls_key: Some(client.key.clone()),
+            worker_wait: SERVED_WAIT,
             ..config(vec![name.clone()])
         })
         .expect("farm");
@@ -283,7 +292,11 @@ fn server_only_tls_with_a_token_needs_both() {
         token: token.map(str::to_string),
         ..config(vec![w.name()])
     };
-    let mut farm = Farm::connect(tls(Some("tls-and-token"))).expect("farm");
+    let mut farm = Farm::connect(FarmConfig {
+        worker_wait: SERVED_WAIT,
+        ..tls(Some("tls-and-token"))
+    })
+    .expect("farm");
     let got = farm.evaluate(&j).expect("TLS and the token");
     assert_eq!(first_difference(&got, &want), None);
 
