@@ -53,6 +53,19 @@ fn run_ok(args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).to_string()
 }
 
+/// `master ARGS`, which must fail with exit code 1 (a user's error); its
+/// output, for the caller to check what it says.
+fn run_refused(args: &[&str]) -> std::process::Output {
+    let out = Command::new(MASTER).args(args).output().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "master {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 const RESULT_FILES: &[&str] = &[
     "config.toml",
     "generations.csv",
@@ -137,11 +150,7 @@ fn killed_and_resumed_run_writes_identical_files() {
 #[test]
 fn unknown_preset_and_bad_config_are_clear_errors() {
     let root = scratch("errors");
-    let out = Command::new(MASTER)
-        .args(["run", "--preset", "esn-fx", "--out", root.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(1));
+    let out = run_refused(&["run", "--preset", "esn-fx", "--out", root.to_str().unwrap()]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("unknown preset `esn-fx`") && err.contains("esn-fi-vickrey"),
@@ -154,25 +163,17 @@ fn unknown_preset_and_bad_config_are_clear_errors() {
         "name = \"bad\"\n[experiment.controller]\nkind = \"esn\"\nrho = 2.0\n",
     )
     .unwrap();
-    let out = Command::new(MASTER)
-        .args([
-            "run",
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            root.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(1));
+    let out = run_refused(&[
+        "run",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        root.to_str().unwrap(),
+    ]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("rho") && err.contains("bad.toml"), "{err}");
 
-    let out = Command::new(MASTER)
-        .args(["resume", root.join("nothing").to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(1));
+    let out = run_refused(&["resume", root.join("nothing").to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("session.json"));
     let _ = std::fs::remove_dir_all(&root);
 }
@@ -184,11 +185,7 @@ fn presets_name_prints_a_template_that_reads_back_and_unknown_names_are_refused(
     assert_eq!(cfg, master::config::RunConfig::preset("neat-fd").unwrap());
     assert!(out.contains("[experiment.sensors]"), "{out}");
 
-    let bad = Command::new(MASTER)
-        .args(["presets", "nope"])
-        .output()
-        .unwrap();
-    assert_eq!(bad.status.code(), Some(1));
+    let bad = run_refused(&["presets", "nope"]);
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(
         err.contains("unknown preset `nope`") && err.contains("esn-fi-vickrey"),

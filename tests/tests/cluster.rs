@@ -64,10 +64,7 @@ fn two_workers_give_the_in_process_results_and_the_one_worker_results() {
     let (a, b) = (one_thread_worker(), one_thread_worker());
     let mut two = Farm::connect(fast_config(vec![a.name(), b.name()])).expect("farm");
     let mut one = Farm::connect(fast_config(vec![a.name()])).expect("farm");
-    // The jobs again until both workers have taken part (a job waits for
-    // no second worker, and on a loaded machine one's handshake can end
-    // after the first jobs).
-    for round in 1.. {
+    until_all_took_part(&mut two, &[&a, &b], |two| {
         for (j, want) in jobs.iter().zip(&expected) {
             let got2 = two.evaluate(j).expect("two-worker evaluation");
             let got1 = one.evaluate(j).expect("one-worker evaluation");
@@ -82,13 +79,23 @@ fn two_workers_give_the_in_process_results_and_the_one_worker_results() {
                 "one worker vs in-process"
             );
         }
-        if [&a, &b].iter().all(|w| stats_of(&two, w).evaluations > 0) {
-            break;
+    });
+}
+
+/// Runs `round` on `farm` again until every one of `workers` has evaluated
+/// something (at most 50 rounds, then fails with the farm's stats). A job
+/// waits for no second worker, and on a loaded machine a worker's handshake
+/// can end after the first jobs.
+fn until_all_took_part(farm: &mut Farm, workers: &[&WorkerProc], mut round: impl FnMut(&mut Farm)) {
+    for n in 1.. {
+        round(farm);
+        if workers.iter().all(|w| stats_of(farm, w).evaluations > 0) {
+            return;
         }
         assert!(
-            round < 50,
+            n < 50,
             "a worker got no work in 50 rounds: {:?}",
-            two.stats()
+            farm.stats()
         );
     }
 }
@@ -126,19 +133,14 @@ fn a_small_job_goes_out_in_one_request_per_worker() {
         })
         .expect("farm");
         // Warm-up jobs until both workers have answered (their speeds
-        // measured), then ten counted. A job waits for no second worker: on
-        // a loaded machine one's handshake can end after the first jobs,
-        // and an unmeasured worker turns the split by speed off.
-        for round in 1.. {
+        // measured: an unmeasured worker turns the split by speed off),
+        // then ten counted.
+        until_all_took_part(&mut farm, &[&a, &b], |farm| {
             for (j, want) in jobs[..2].iter().zip(&expected) {
                 let got = farm.evaluate(j).expect("warm-up evaluation");
                 assert_eq!(first_difference(&got, want), None, "warm-up vs in-process");
             }
-            if [&a, &b].iter().all(|w| stats_of(&farm, w).evaluations > 0) {
-                break;
-            }
-            assert!(round < 50, "a worker answered nothing in 50 warm-up rounds");
-        }
+        });
         let before = first_requests(&farm);
         for (j, want) in jobs[2..].iter().zip(&expected[2..]) {
             let got = farm.evaluate(j).expect("evaluation");
