@@ -116,6 +116,41 @@ pub fn evaluate_prepared(
         .collect())
 }
 
+/// [`evaluate_prepared`] in parallel on the current rayon pool (the
+/// caller's, when called inside [`rayon::ThreadPool::install`]): a few
+/// genomes per task ([`parallel_chunk`]), results in genome order. A
+/// genome's result depends only on itself, so this gives the serial
+/// results bit for bit; an invalid genome is reported by its index in
+/// `genomes`, the first one of its task (every task is evaluated). The one
+/// parallel evaluation of the master's in-process pool and of the worker.
+pub fn evaluate_prepared_parallel(
+    exp: &Experiment,
+    prepared: &[PreparedEpoch],
+    genomes: &[Genome],
+) -> Result<Vec<GenomeEval>, EvalError> {
+    use rayon::prelude::*;
+    let chunk = parallel_chunk(genomes.len(), rayon::current_num_threads());
+    let per_task: Vec<Result<Vec<GenomeEval>, EvalError>> = genomes
+        .par_chunks(chunk)
+        .with_max_len(1)
+        .enumerate()
+        .map(|(c, gs)| {
+            evaluate_prepared(exp, prepared, gs).map_err(|e| match e {
+                EvalError::Genome { index, source } => EvalError::Genome {
+                    index: c * chunk + index,
+                    source,
+                },
+                other => other,
+            })
+        })
+        .collect();
+    let mut out = Vec::with_capacity(genomes.len());
+    for r in per_task {
+        out.extend(r?);
+    }
+    Ok(out)
+}
+
 /// One controller through all `prepared` epochs, in order (reset before
 /// each): the reference path. [`evaluate_batch`] runs the lockstep fast path
 /// instead ([`crate::lockstep::evaluate_lockstep`], bitwise the same

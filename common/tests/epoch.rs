@@ -357,3 +357,30 @@ fn experiment_parts_are_validated() {
     let other = Experiment::new(ExperimentSpec::default(), 5).unwrap();
     assert_ne!(other.context(), exp.context());
 }
+
+#[test]
+fn parallel_evaluation_gives_the_serial_results_and_the_batch_index_of_a_bad_genome() {
+    use common::eval::{evaluate_prepared, evaluate_prepared_parallel};
+    let exp = Experiment::new(ExperimentSpec::default(), 3).unwrap();
+    let n = exp.spec().controller.genome_len().unwrap();
+    let eps = epochs(exp.spec(), 5, TAG_TRAIN, 1, 4);
+    let prepared = PreparedEpoch::all(exp.spec(), &eps).unwrap();
+    let mut genomes: Vec<Genome> = (0..9).map(|i| random_dense(n, 40 + i, 1.0)).collect();
+    let serial = evaluate_prepared(&exp, &prepared, &genomes).unwrap();
+    // Three threads: tasks of two genomes (`parallel_chunk(9, 3)`).
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(3)
+        .build()
+        .unwrap();
+    let par = pool
+        .install(|| evaluate_prepared_parallel(&exp, &prepared, &genomes))
+        .unwrap();
+    assert_eq!(par.len(), serial.len());
+    assert!(par.iter().zip(&serial).all(|(a, b)| same_bits(a, b)));
+    // Genome 7, the second of the fourth task, has the wrong length.
+    genomes[7] = Genome::Dense(vec![0.0; n + 1]);
+    match pool.install(|| evaluate_prepared_parallel(&exp, &prepared, &genomes)) {
+        Err(EvalError::Genome { index, .. }) => assert_eq!(index, 7),
+        other => panic!("expected genome 7 refused, got {other:?}"),
+    }
+}

@@ -4,10 +4,9 @@
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
-use common::{Experiment, GenomeEval};
+use common::GenomeEval;
 use proto::convert::{check_peer, EvalRequest, ExperimentRef, Limits, WorkerInfo};
 use proto::wire;
-use rayon::prelude::*;
 use tonic::{Request, Response, Status};
 
 use crate::cache::{ExperimentCache, PreparedCache};
@@ -72,37 +71,6 @@ impl EvaluatorService {
     }
 }
 
-/// Evaluate `genomes` of a batch in parallel on the current rayon pool,
-/// results in genome order, on epochs prepared once (for every batch of
-/// the generation: see [`PreparedCache`]); a genome's result depends only
-/// on itself.
-fn evaluate_parallel(
-    exp: &Experiment,
-    prepared: &[common::PreparedEpoch],
-    genomes: &[common::Genome],
-) -> Result<Vec<GenomeEval>, common::EvalError> {
-    let chunk = common::eval::parallel_chunk(genomes.len(), rayon::current_num_threads());
-    let per_genome: Vec<Result<Vec<GenomeEval>, common::EvalError>> = genomes
-        .par_chunks(chunk)
-        .with_max_len(1)
-        .enumerate()
-        .map(|(c, gs)| {
-            common::eval::evaluate_prepared(exp, prepared, gs).map_err(|e| match e {
-                common::EvalError::Genome { index, source } => common::EvalError::Genome {
-                    index: c * chunk + index,
-                    source,
-                },
-                other => other,
-            })
-        })
-        .collect();
-    let mut out = Vec::with_capacity(genomes.len());
-    for r in per_genome {
-        out.extend(r?);
-    }
-    Ok(out)
-}
-
 /// Everything a request needs, done on the CPU pool. Once the batch is
 /// evaluated, if no other batch is in flight (the worker would go idle
 /// while the master runs its optimiser), its `next_epochs` are queued for
@@ -139,7 +107,8 @@ fn handle(inner: &Arc<Inner>, req: wire::EvaluateRequest) -> Result<Vec<GenomeEv
             .prepared
             .get_or_prepare(req.experiment.hash(), &exp, &req.epochs)
     };
-    let evals = prepared.and_then(|p| evaluate_parallel(&exp, &p, &req.genomes));
+    let evals =
+        prepared.and_then(|p| common::eval::evaluate_prepared_parallel(&exp, &p, &req.genomes));
     let alone = inner.in_flight.load(Ordering::SeqCst) == 1;
     if evals.is_ok() && alone && !req.next_epochs.is_empty() {
         let (ahead, hash, next) = (inner.clone(), req.experiment.hash(), req.next_epochs);
@@ -216,6 +185,7 @@ impl wire::evaluator_server::Evaluator for EvaluatorService {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use common::Experiment;
     use proto::convert::{encode_request, ExperimentHash};
     use wire::evaluator_server::Evaluator as _;
 

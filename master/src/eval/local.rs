@@ -3,6 +3,7 @@
 use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
+use common::eval::evaluate_prepared_parallel;
 use common::{EpochDesc, Experiment, GenomeEval, PreparedEpoch};
 use rayon::prelude::*;
 
@@ -117,37 +118,6 @@ fn prepare_in_pool(
         .map_err(|e| common::EvalError::from(e).into())
 }
 
-/// Evaluate `job` on the current rayon pool, a few genomes per task
-/// ([`common::eval::parallel_chunk`]), results in genome order, on its
-/// epochs prepared once for the whole job ([`prepare_in_pool`]).
-fn evaluate_prepared_in_pool(
-    job: &EvalJob,
-    prepared: &[PreparedEpoch],
-) -> Result<Vec<GenomeEval>, EvalError> {
-    let exp = &*job.experiment;
-    let chunk = common::eval::parallel_chunk(job.genomes.len(), rayon::current_num_threads());
-    let per_genome: Vec<Result<Vec<GenomeEval>, common::EvalError>> = job
-        .genomes
-        .par_chunks(chunk)
-        .with_max_len(1)
-        .enumerate()
-        .map(|(c, gs)| {
-            common::eval::evaluate_prepared(exp, prepared, gs).map_err(|e| match e {
-                common::EvalError::Genome { index, source } => common::EvalError::Genome {
-                    index: c * chunk + index,
-                    source,
-                },
-                other => other,
-            })
-        })
-        .collect();
-    let mut out = Vec::with_capacity(job.genomes.len());
-    for r in per_genome {
-        out.extend(r?);
-    }
-    Ok(out)
-}
-
 impl Evaluator for LocalPool {
     fn evaluate(&mut self, job: &EvalJob) -> Result<Vec<GenomeEval>, EvalError> {
         let _span = tracing::info_span!(
@@ -173,7 +143,11 @@ impl Evaluator for LocalPool {
                 .pool
                 .install(|| prepare_in_pool(&job.experiment, &job.epochs)),
         };
-        let out = prepared.and_then(|p| self.pool.install(|| evaluate_prepared_in_pool(job, &p)));
+        let out = prepared.and_then(|p| {
+            self.pool
+                .install(|| evaluate_prepared_parallel(&job.experiment, &p, &job.genomes))
+                .map_err(EvalError::from)
+        });
         if out.is_ok() {
             self.prepare_ahead(job);
         }
