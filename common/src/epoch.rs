@@ -150,11 +150,11 @@ impl PreparedEpoch {
 
     /// Prepare a slice of epochs.
     pub fn all(spec: &ExperimentSpec, descs: &[EpochDesc]) -> Result<Vec<Self>, EpochError> {
-        descs
-            .iter()
-            .enumerate()
-            .map(|(i, d)| Self::new(spec, d, i))
-            .collect()
+        let mut out = Vec::with_capacity(descs.len());
+        for (i, d) in descs.iter().enumerate() {
+            out.push(Self::new(spec, d, i)?);
+        }
+        Ok(out)
     }
 }
 

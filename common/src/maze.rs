@@ -381,7 +381,9 @@ impl WallGrid {
         }
         let n = (((x1 - x0) / cell).ceil() as usize).clamp(1, 1 << 20);
         let mut cells = Vec::with_capacity(n);
-        let mut idx = Vec::new();
+        // Every vector below allocated once: an epoch's maze builds its grid
+        // when it is prepared, once per epoch and generation.
+        let mut idx = Vec::with_capacity(n.saturating_mul(boxes.len()).min(1 << 16));
         for c in 0..n {
             let cx0 = x0 + c as f64 * cell - margin;
             let cx1 = x0 + (c + 1) as f64 * cell + margin;
@@ -393,7 +395,8 @@ impl WallGrid {
             }
             cells.push((start, idx.len() as u32));
         }
-        let (mut axis_h, mut axis_v) = (Vec::new(), Vec::new());
+        let listed = idx.len() + walls.len();
+        let (mut axis_h, mut axis_v) = (Vec::with_capacity(listed), Vec::with_capacity(listed));
         let mut axis: Vec<AxisRange> = cells
             .iter()
             .map(|&(s, e)| {
@@ -408,7 +411,13 @@ impl WallGrid {
             &mut axis_h,
             &mut axis_v,
         ));
-        let mut chunks = Vec::new();
+        let n_chunks = cells
+            .iter()
+            .map(|&(s, e)| (e - s) as usize)
+            .chain([boxes.len()])
+            .map(|k| k.div_ceil(BoxChunk::N))
+            .sum();
+        let mut chunks = Vec::with_capacity(n_chunks);
         let mut chunk_ranges: Vec<(u32, u32)> = cells
             .iter()
             .map(|&(s, e)| {

@@ -187,19 +187,18 @@ impl ControllerContext {
 /// Check that every value of a dense genome is finite and fits in `f32`;
 /// returns the `f32` values.
 pub(crate) fn dense_f32(genome: &[f64]) -> Result<Vec<f32>, ControllerError> {
-    genome
-        .iter()
-        .enumerate()
-        .map(|(index, &value)| {
-            if !value.is_finite() {
-                Err(ControllerError::NonFinite { index, value })
-            } else if value.abs() > f32::MAX as f64 {
-                Err(ControllerError::OutOfRange { index, value })
-            } else {
-                Ok(value as f32)
-            }
-        })
-        .collect()
+    // One allocation of the right size (a `collect` into a `Result` cannot
+    // know the length and grows the vector by doubling).
+    let mut out = Vec::with_capacity(genome.len());
+    for (index, &value) in genome.iter().enumerate() {
+        if !value.is_finite() {
+            return Err(ControllerError::NonFinite { index, value });
+        } else if value.abs() > f32::MAX as f64 {
+            return Err(ControllerError::OutOfRange { index, value });
+        }
+        out.push(value as f32);
+    }
+    Ok(out)
 }
 
 /// Build a ready controller from (spec, context, genome), validating the
