@@ -6,7 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::controller::{Controller, ControllerError};
+use crate::controller::{Controller, ControllerError, ControllerSpec};
 use crate::epoch::{run_epoch, EpochDesc, EpochError, EpochOutcome, PreparedEpoch};
 use crate::experiment::Experiment;
 use crate::fitness::mean_fitness;
@@ -58,17 +58,43 @@ pub fn evaluate_batch(
     evaluate_prepared(exp, &prepared, genomes)
 }
 
-/// How many genomes each task of a parallel evaluation over `threads`
-/// threads should take: all of them on one thread; else about two tasks per
-/// thread, so that the lanes of a task are shared by several genomes (see
-/// [`crate::lockstep::evaluate_esn_batch`]) while the threads stay balanced.
-/// Results do not depend on it.
-pub fn parallel_chunk(genomes: usize, threads: usize) -> usize {
+/// How a parallel evaluation over `threads` threads cuts a job of
+/// `genomes` genomes and `epochs` epochs into tasks: `(genomes, epochs)`
+/// per task, each task a block of consecutive genomes on a block of
+/// consecutive epochs. Results do not depend on it.
+///
+/// - One thread: one task, the whole job.
+/// - NEAT: about two tasks per thread, each a few genomes on every epoch. A
+///   NEAT genome is compiled into its network once per task (about 9 µs for
+///   50 hidden nodes), and its populations are large, so its tasks keep
+///   every epoch.
+/// - ESN and MLP: about one task per thread, each on a block of epochs, as
+///   few blocks of genomes as there must be for every thread to have one
+///   (none with 16 epochs and up to 16 threads). A generation of CMA-ES is
+///   small (19 genomes for ESN-100), so two tasks of a few genomes each per
+///   thread left one thread idle while the other ran a whole task of other
+///   genomes (the slower ones, or the unlucky ones); every genome's part of
+///   each task now balances the threads, and the pooled lanes (see
+///   [`crate::lockstep::evaluate_esn_batch`]) run one batch's end, where
+///   lanes idle, per thread instead of two. Measured with `master run`
+///   in-process on 2 threads: about 9% less wall time and 6% less CPU.
+pub fn parallel_split(
+    spec: &ExperimentSpec,
+    genomes: usize,
+    epochs: usize,
+    threads: usize,
+) -> (usize, usize) {
+    let (genomes, epochs) = (genomes.max(1), epochs.max(1));
     if threads <= 1 {
-        genomes.max(1)
-    } else {
-        genomes.div_ceil(2 * threads).max(1)
+        return (genomes, epochs);
     }
+    if matches!(spec.controller, ControllerSpec::Neat(_)) {
+        return (genomes.div_ceil(2 * threads).max(1), epochs);
+    }
+    let per_part = epochs.div_ceil(threads.min(epochs));
+    let parts = epochs.div_ceil(per_part);
+    let genome_blocks = threads.div_ceil(parts);
+    (genomes.div_ceil(genome_blocks).max(1), per_part)
 }
 
 /// [`evaluate_batch`] on epochs already prepared (so a caller that splits
@@ -117,36 +143,70 @@ pub fn evaluate_prepared(
 }
 
 /// [`evaluate_prepared`] in parallel on the current rayon pool (the
-/// caller's, when called inside [`rayon::ThreadPool::install`]): a few
-/// genomes per task ([`parallel_chunk`]), results in genome order. A
-/// genome's result depends only on itself, so this gives the serial
-/// results bit for bit; an invalid genome is reported by its index in
-/// `genomes`, the first one of its task (every task is evaluated). The one
-/// parallel evaluation of the master's in-process pool and of the worker.
+/// caller's, when called inside [`rayon::ThreadPool::install`]), in tasks
+/// of [`parallel_split`]'s shape; results in genome order, each genome's
+/// outcomes in epoch order and its fitness their mean, as
+/// [`evaluate_prepared`] computes it. An epoch's outcome depends only on
+/// the genome and the epoch, never on the task's other genomes or epochs,
+/// so this gives the serial results bit for bit. An invalid genome is
+/// reported by its index in `genomes` (the first of the first task that
+/// holds one: every task is evaluated). The one parallel evaluation of the
+/// master's in-process pool and of the worker.
 pub fn evaluate_prepared_parallel(
     exp: &Experiment,
     prepared: &[PreparedEpoch],
     genomes: &[Genome],
 ) -> Result<Vec<GenomeEval>, EvalError> {
     use rayon::prelude::*;
-    let chunk = parallel_chunk(genomes.len(), rayon::current_num_threads());
-    let per_task: Vec<Result<Vec<GenomeEval>, EvalError>> = genomes
-        .par_chunks(chunk)
+    let threads = rayon::current_num_threads();
+    let spec = exp.spec();
+    let (g_block, e_block) = parallel_split(spec, genomes.len(), prepared.len(), threads);
+    let one_task = g_block >= genomes.len() && e_block >= prepared.len();
+    if genomes.is_empty() || prepared.is_empty() || one_task {
+        return evaluate_prepared(exp, prepared, genomes);
+    }
+    // Checked here with their own indices (a task sees a block of them).
+    for (i, e) in prepared.iter().enumerate() {
+        e.check_steps(spec, i)?;
+    }
+    let tasks: Vec<(usize, usize)> = (0..genomes.len().div_ceil(g_block))
+        .flat_map(|g| (0..prepared.len().div_ceil(e_block)).map(move |e| (g, e)))
+        .collect();
+    let block = |g: usize, e: usize| {
+        let gs = g * g_block..((g + 1) * g_block).min(genomes.len());
+        let es = e * e_block..((e + 1) * e_block).min(prepared.len());
+        (gs, es)
+    };
+    let per_task: Vec<Result<Vec<GenomeEval>, EvalError>> = tasks
+        .par_iter()
         .with_max_len(1)
-        .enumerate()
-        .map(|(c, gs)| {
-            evaluate_prepared(exp, prepared, gs).map_err(|e| match e {
+        .map(|&(g, e)| {
+            let (gs, es) = block(g, e);
+            evaluate_prepared(exp, &prepared[es], &genomes[gs]).map_err(|err| match err {
                 EvalError::Genome { index, source } => EvalError::Genome {
-                    index: c * chunk + index,
+                    index: g * g_block + index,
                     source,
                 },
                 other => other,
             })
         })
         .collect();
-    let mut out = Vec::with_capacity(genomes.len());
-    for r in per_task {
-        out.extend(r?);
+    let mut out: Vec<GenomeEval> = genomes
+        .iter()
+        .map(|_| GenomeEval {
+            outcomes: Vec::with_capacity(prepared.len()),
+            fitness: 0.0,
+        })
+        .collect();
+    // Tasks are in (genome block, epoch block) order, so each genome's
+    // outcomes arrive in epoch order.
+    for (&(g, _), r) in tasks.iter().zip(per_task) {
+        for (k, ev) in r?.into_iter().enumerate() {
+            out[g * g_block + k].outcomes.extend(ev.outcomes);
+        }
+    }
+    for ev in &mut out {
+        ev.fitness = mean_fitness(spec.fitness.kind, &ev.outcomes);
     }
     Ok(out)
 }

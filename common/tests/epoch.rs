@@ -358,29 +358,124 @@ fn experiment_parts_are_validated() {
     assert_ne!(other.context(), exp.context());
 }
 
+/// `genomes` evaluated serially and on a pool of `threads` threads.
+fn serial_and_parallel(
+    exp: &Experiment,
+    prepared: &[PreparedEpoch],
+    genomes: &[Genome],
+    threads: usize,
+) -> (
+    Vec<common::GenomeEval>,
+    Result<Vec<common::GenomeEval>, EvalError>,
+) {
+    let serial = common::eval::evaluate_prepared(exp, prepared, genomes).unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    let par = pool.install(|| common::eval::evaluate_prepared_parallel(exp, prepared, genomes));
+    (serial, par)
+}
+
 #[test]
 fn parallel_evaluation_gives_the_serial_results_and_the_batch_index_of_a_bad_genome() {
-    use common::eval::{evaluate_prepared, evaluate_prepared_parallel};
-    let exp = Experiment::new(ExperimentSpec::default(), 3).unwrap();
-    let n = exp.spec().controller.genome_len().unwrap();
-    let eps = epochs(exp.spec(), 5, TAG_TRAIN, 1, 4);
-    let prepared = PreparedEpoch::all(exp.spec(), &eps).unwrap();
-    let mut genomes: Vec<Genome> = (0..9).map(|i| random_dense(n, 40 + i, 1.0)).collect();
-    let serial = evaluate_prepared(&exp, &prepared, &genomes).unwrap();
-    // Three threads: tasks of two genomes (`parallel_chunk(9, 3)`).
+    let esn = Experiment::new(ExperimentSpec::default(), 3).unwrap();
+    let neat_spec = ExperimentSpec {
+        controller: ControllerSpec::Neat(Default::default()),
+        ..Default::default()
+    };
+    let neat = Experiment::new(neat_spec, 3).unwrap();
+    let n = esn.spec().controller.genome_len().unwrap();
+    let dense = |k: usize| -> Vec<Genome> {
+        (0..k)
+            .map(|i| random_dense(n, 40 + i as u64, 1.0))
+            .collect()
+    };
+    let networks = |k: usize| -> Vec<Genome> {
+        (0..k)
+            .map(|i| Genome::Neat(common::controller::neat::random_desc(6, 3, 70 + i as u64)))
+            .collect()
+    };
+    let mlp = mlp_experiment(3);
+    let mlp_genomes: Vec<Genome> = (0..7).map(|i| random_dense(46, 90 + i, 2.0)).collect();
+    // ESN and MLP tasks are blocks of epochs (and of genomes with more
+    // threads than epochs), NEAT's blocks of genomes.
+    let cases: Vec<(&Experiment, Vec<Genome>, usize, usize)> = vec![
+        (&esn, dense(9), 6, 3),
+        (&esn, dense(9), 6, 2),
+        (&esn, dense(5), 3, 8),
+        (&mlp, mlp_genomes, 4, 3),
+        (&neat, networks(9), 4, 3),
+    ];
+    for (exp, genomes, epochs_n, threads) in cases {
+        let eps = epochs(exp.spec(), 5, TAG_TRAIN, 1, epochs_n);
+        let prepared = PreparedEpoch::all(exp.spec(), &eps).unwrap();
+        let (serial, par) = serial_and_parallel(exp, &prepared, &genomes, threads);
+        let par = par.unwrap();
+        assert_eq!(par.len(), serial.len());
+        for (a, b) in par.iter().zip(&serial) {
+            assert_eq!(a.outcomes.len(), epochs_n);
+            assert!(
+                same_bits(a, b),
+                "{:?}: {a:?} against {b:?}",
+                exp.spec().controller
+            );
+        }
+        // Genomes act differently (the comparison is not vacuous).
+        assert!(serial.windows(2).any(|w| w[0].outcomes != w[1].outcomes));
+    }
+    // Genome 7 has the wrong length: on three threads and six epochs the
+    // tasks are genomes 0..5 and 5..9 on epochs 0..2, 2..4 and 4..6, so it
+    // is the third of its task.
+    let mut genomes = dense(9);
+    genomes[7] = Genome::Dense(vec![0.0; n + 1]);
+    let eps = epochs(esn.spec(), 5, TAG_TRAIN, 1, 6);
+    let prepared = PreparedEpoch::all(esn.spec(), &eps).unwrap();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(3)
         .build()
         .unwrap();
-    let par = pool
-        .install(|| evaluate_prepared_parallel(&exp, &prepared, &genomes))
-        .unwrap();
-    assert_eq!(par.len(), serial.len());
-    assert!(par.iter().zip(&serial).all(|(a, b)| same_bits(a, b)));
-    // Genome 7, the second of the fourth task, has the wrong length.
-    genomes[7] = Genome::Dense(vec![0.0; n + 1]);
-    match pool.install(|| evaluate_prepared_parallel(&exp, &prepared, &genomes)) {
+    match pool.install(|| common::eval::evaluate_prepared_parallel(&esn, &prepared, &genomes)) {
         Err(EvalError::Genome { index, .. }) => assert_eq!(index, 7),
         other => panic!("expected genome 7 refused, got {other:?}"),
+    }
+    // No epochs: refused as the serial evaluation refuses them.
+    let none = pool.install(|| common::eval::evaluate_prepared_parallel(&esn, &[], &genomes[..2]));
+    assert!(matches!(none, Err(EvalError::NoEpochs)), "{none:?}");
+}
+
+#[test]
+fn parallel_split_shapes() {
+    use common::eval::parallel_split;
+    let esn = ExperimentSpec::default();
+    let neat = ExperimentSpec {
+        controller: ControllerSpec::Neat(Default::default()),
+        ..Default::default()
+    };
+    // One thread: the whole job.
+    assert_eq!(parallel_split(&esn, 19, 16, 1), (19, 16));
+    assert_eq!(parallel_split(&neat, 500, 16, 1), (500, 16));
+    // CMA-ES's generation on two threads: every genome, half the epochs.
+    assert_eq!(parallel_split(&esn, 19, 16, 2), (19, 8));
+    assert_eq!(parallel_split(&esn, 19, 16, 3), (19, 6));
+    // More threads than epochs: blocks of genomes too.
+    assert_eq!(parallel_split(&esn, 19, 16, 32), (10, 1));
+    assert_eq!(parallel_split(&esn, 19, 1, 2), (10, 1));
+    // NEAT: a few genomes per task, every epoch.
+    assert_eq!(parallel_split(&neat, 500, 16, 2), (125, 16));
+    // Every shape gives every thread a task where the job has enough (NEAT:
+    // enough genomes), and at most two.
+    for (spec, by_genome) in [(&esn, false), (&neat, true)] {
+        for threads in 1..=40 {
+            for (g, e) in [(1, 1), (3, 16), (19, 16), (200, 4), (500, 16)] {
+                let (gb, eb) = parallel_split(spec, g, e, threads);
+                assert!(gb >= 1 && eb >= 1 && gb <= g && eb <= e);
+                let tasks = g.div_ceil(gb) * e.div_ceil(eb);
+                let enough = if by_genome { g } else { g * e };
+                let what = format!("{g}x{e} on {threads}: {tasks}");
+                assert!(tasks >= threads.min(enough), "{what}");
+                assert!(tasks <= 2 * threads, "{what}");
+            }
+        }
     }
 }
