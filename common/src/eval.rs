@@ -76,8 +76,8 @@ pub fn evaluate_batch(
 ///   genomes (the slower ones, or the unlucky ones); every genome's part of
 ///   each task now balances the threads, and the pooled lanes (see
 ///   [`crate::lockstep::evaluate_esn_batch`]) run one batch's end, where
-///   lanes idle, per thread instead of two. Measured with `master run`
-///   in-process on 2 threads: about 9% less wall time and 6% less CPU.
+///   lanes idle, per thread instead of two (measured in
+///   `docs/performance.md`, "a job's threads split by epochs").
 pub fn parallel_split(
     spec: &ExperimentSpec,
     genomes: usize,
@@ -104,13 +104,29 @@ pub fn evaluate_prepared(
     prepared: &[PreparedEpoch],
     genomes: &[Genome],
 ) -> Result<Vec<GenomeEval>, EvalError> {
+    check_epochs(exp.spec(), prepared)?;
+    evaluate_checked(exp, prepared, genomes)
+}
+
+/// At least one epoch, each prepared for `spec`'s steps (the first that
+/// is not reported by its index in `prepared`).
+fn check_epochs(spec: &ExperimentSpec, prepared: &[PreparedEpoch]) -> Result<(), EvalError> {
     if prepared.is_empty() {
         return Err(EvalError::NoEpochs);
     }
-    let spec = exp.spec();
     for (i, e) in prepared.iter().enumerate() {
         e.check_steps(spec, i)?;
     }
+    Ok(())
+}
+
+/// [`evaluate_prepared`] on epochs [`check_epochs`] has passed.
+fn evaluate_checked(
+    exp: &Experiment,
+    prepared: &[PreparedEpoch],
+    genomes: &[Genome],
+) -> Result<Vec<GenomeEval>, EvalError> {
+    let spec = exp.spec();
     if genomes.is_empty() {
         return Ok(Vec::new());
     }
@@ -160,14 +176,11 @@ pub fn evaluate_prepared_parallel(
     use rayon::prelude::*;
     let threads = rayon::current_num_threads();
     let spec = exp.spec();
+    // Checked once, with their own indices (a task sees a block of them).
+    check_epochs(spec, prepared)?;
     let (g_block, e_block) = parallel_split(spec, genomes.len(), prepared.len(), threads);
-    let one_task = g_block >= genomes.len() && e_block >= prepared.len();
-    if genomes.is_empty() || prepared.is_empty() || one_task {
-        return evaluate_prepared(exp, prepared, genomes);
-    }
-    // Checked here with their own indices (a task sees a block of them).
-    for (i, e) in prepared.iter().enumerate() {
-        e.check_steps(spec, i)?;
+    if genomes.is_empty() || (g_block >= genomes.len() && e_block >= prepared.len()) {
+        return evaluate_checked(exp, prepared, genomes);
     }
     let tasks: Vec<(usize, usize)> = (0..genomes.len().div_ceil(g_block))
         .flat_map(|g| (0..prepared.len().div_ceil(e_block)).map(move |e| (g, e)))
@@ -182,7 +195,7 @@ pub fn evaluate_prepared_parallel(
         .with_max_len(1)
         .map(|&(g, e)| {
             let (gs, es) = block(g, e);
-            evaluate_prepared(exp, &prepared[es], &genomes[gs]).map_err(|err| match err {
+            evaluate_checked(exp, &prepared[es], &genomes[gs]).map_err(|err| match err {
                 EvalError::Genome { index, source } => EvalError::Genome {
                     index: g * g_block + index,
                     source,

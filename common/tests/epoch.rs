@@ -424,12 +424,13 @@ fn parallel_evaluation_gives_the_serial_results_and_the_batch_index_of_a_bad_gen
         // Genomes act differently (the comparison is not vacuous).
         assert!(serial.windows(2).any(|w| w[0].outcomes != w[1].outcomes));
     }
-    // Genome 7 has the wrong length: on three threads and six epochs the
-    // tasks are genomes 0..5 and 5..9 on epochs 0..2, 2..4 and 4..6, so it
-    // is the third of its task.
+    // Genome 7 has the wrong length: on three threads and two epochs the
+    // tasks are genomes 0..5 and 5..9 on epoch 0 and on epoch 1, so it is
+    // the third of its task.
+    assert_eq!(common::eval::parallel_split(esn.spec(), 9, 2, 3), (5, 1));
     let mut genomes = dense(9);
     genomes[7] = Genome::Dense(vec![0.0; n + 1]);
-    let eps = epochs(esn.spec(), 5, TAG_TRAIN, 1, 6);
+    let eps = epochs(esn.spec(), 5, TAG_TRAIN, 1, 2);
     let prepared = PreparedEpoch::all(esn.spec(), &eps).unwrap();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(3)
