@@ -161,11 +161,14 @@ fn a_small_job_goes_out_in_one_request_per_worker() {
 
 #[test]
 fn sigkill_of_one_worker_mid_generation_changes_no_result() {
-    // A generation of 3000 genomes: many batches per worker, so that B is
-    // killed mid-generation (see the killer below).
+    // A generation of 30,000 genomes: many batches per worker, so that B is
+    // killed mid-generation (see the killer below): about 600 ms of one
+    // worker's CPU on the fastest machine seen, a Zen 5, where the 3000
+    // genomes used before took each worker about 20 ms, less than the killer
+    // waited for, so that B finished its share before the kill.
     let exp = small_experiment(200, 16, 12);
     let warm = job(&exp, 0, 4);
-    let big = job(&exp, 1, 3000);
+    let big = job(&exp, 1, 30_000);
     let expected = local(std::slice::from_ref(&big)).remove(0);
 
     let a = one_thread_worker();
@@ -174,12 +177,12 @@ fn sigkill_of_one_worker_mid_generation_changes_no_result() {
     farm.evaluate(&warm).expect("warm-up");
     let pid = b.pid();
     // Kill B once it is computing the big job (its CPU time has grown by
-    // 30 ms since the warm-up), not after a fixed delay: however fast the
-    // simulation, the kill lands while B holds batches of it.
+    // two ticks, 10-20 ms, since the warm-up), not after a fixed delay: the
+    // kill lands while B holds batches of it, early in its share.
     let before = cpu_ticks(pid);
     let killer = thread::spawn(move || {
         let start = std::time::Instant::now();
-        while cpu_ticks(pid) < before + 3 && start.elapsed() < Duration::from_secs(30) {
+        while cpu_ticks(pid) < before + 2 && start.elapsed() < Duration::from_secs(30) {
             thread::sleep(Duration::from_millis(1));
         }
         let _ = std::process::Command::new("kill")
