@@ -49,9 +49,18 @@ pub enum DeployError {
     Command { command: String, detail: String },
 }
 
-/// The `deploy/` folder of the repository.
+/// The `deploy/` folder of the repository: `CARGO_MANIFEST_DIR` as cargo
+/// sets it for the running test, else as it was when this crate was built.
+///
+/// The run-time value comes first because cargo keeps a test binary built in
+/// another checkout that shares the target folder (the same sources give the
+/// same binary name): its built-in folder would be the other checkout's, and
+/// [`binaries_dir`] would build that checkout's sources into this target.
 pub fn deploy_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .filter(|dir| dir.join("docker-compose.yml").is_file())
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")))
 }
 
 /// The repository's top folder (the workspace root).
