@@ -210,10 +210,33 @@ pub fn main() -> std::process::ExitCode {
     match dispatch(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_text(&e));
             std::process::ExitCode::from(1)
         }
     }
+}
+
+/// `e` and its causes, outermost first, joined by `": "` (anyhow's `{:#}`),
+/// except that a cause whose text its parent's message already ends with is
+/// not repeated: several of our errors both show their source in their own
+/// message and return it from `source()`, and `{:#}` printed each such
+/// message twice ("... no worker name resolved (x): no worker ... (x)").
+pub fn error_text(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    let mut parent = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if !out.is_empty() && parent.ends_with(&text) {
+            parent = text;
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+        parent = text;
+    }
+    out
 }
 
 fn dispatch(cli: Cli) -> Result<()> {
@@ -538,4 +561,43 @@ fn is_finished(dir: &Path) -> bool {
         .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
         .and_then(|v| v.get("finished").and_then(|f| f.as_bool()))
         .unwrap_or(false)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::error_text;
+    use anyhow::Context;
+    use std::time::Duration;
+
+    #[test]
+    fn an_error_whose_message_holds_its_source_names_the_source_once() {
+        let eval = crate::eval::EvalError::NoWorkers {
+            waited: Duration::from_secs(60),
+            detail: "no worker name resolved (nohost:1)".into(),
+        };
+        let run: Result<(), _> = Err(crate::run::RunError::Eval {
+            generation: 0,
+            source: eval,
+        });
+        let e = run.context("esn-fi-vickrey run 0").unwrap_err();
+        let text = error_text(&e);
+        assert_eq!(
+            text,
+            "esn-fi-vickrey run 0: evaluation failed at generation 0: no worker could serve \
+             for 60s (--worker-wait): no worker name resolved (nohost:1)"
+        );
+        // What `{:#}` printed before: the whole cause twice.
+        assert_eq!(format!("{e:#}").matches("no worker could serve").count(), 2);
+    }
+
+    #[test]
+    fn a_source_missing_from_its_parents_message_is_still_shown() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let r: Result<(), _> = Err(io);
+        let e = r
+            .context("cannot read a.toml")
+            .context("run 0")
+            .unwrap_err();
+        assert_eq!(error_text(&e), "run 0: cannot read a.toml: no such file");
+    }
 }

@@ -183,6 +183,22 @@ fn a_non_loopback_listen_address_needs_auth_or_insecure() {
 }
 
 #[test]
+fn a_listen_address_in_use_is_an_error_naming_it() {
+    let w = WorkerProc::start(worker_bin(), &["--threads", "1"]);
+    let addr = w.name();
+    let out = std::process::Command::new(worker_bin())
+        .args(["--threads", "1", "--listen", &addr])
+        .output()
+        .expect("run the worker");
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(&format!("cannot listen on {addr} (--listen)")),
+        "{err}"
+    );
+}
+
+#[test]
 fn sigterm_turns_health_not_serving_and_exits_cleanly() {
     let mut w = WorkerProc::start(worker_bin(), &["--threads", "1"]);
     let rt = rt();

@@ -264,3 +264,35 @@ fn runs_side_by_side_through_the_farm_give_the_in_process_files() {
     assert!(done < started, "one run after another\n{log}");
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// A run whose only worker never answers stops after `--worker-wait` with an
+/// error that says so, naming the worker, and says it once (anyhow's `{:#}`
+/// printed every cause that our errors also quote in their own message
+/// twice).
+#[test]
+fn a_run_with_no_worker_to_serve_it_fails_naming_the_worker_once() {
+    let dir = scratch("noworker");
+    let cfg = dir.join("short.toml");
+    std::fs::write(&cfg, CONFIG).unwrap();
+    // A port nobody listens on: bound, then released.
+    let addr = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .to_string();
+    let out = Command::new(MASTER)
+        .args(["run", "--config", cfg.to_str().unwrap(), "--out"])
+        .arg(dir.join("out"))
+        .args(["--workers", &addr, "--worker-wait", "1"])
+        .env("RUST_LOG", "error")
+        .output()
+        .expect("run the master");
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        err.matches("no worker could serve for 1s").count(),
+        1,
+        "{err}"
+    );
+    assert!(err.contains(&addr), "{err}");
+    assert!(err.contains("short run 0 (its checkpoint is in"), "{err}");
+}

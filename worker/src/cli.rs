@@ -155,7 +155,9 @@ async fn shutdown_signal() {
 }
 
 async fn run(v: Validated) -> Result<(), WorkerError> {
-    let listener = tokio::net::TcpListener::bind(v.addr).await?;
+    let listener = tokio::net::TcpListener::bind(v.addr)
+        .await
+        .map_err(|e| WorkerError::Config(format!("cannot listen on {} (--listen): {e}", v.addr)))?;
     let local = listener.local_addr()?;
     // The one line on stdout: scripts and tests read the bound port here.
     println!("worker listening on {local}");
