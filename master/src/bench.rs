@@ -27,7 +27,14 @@
 //!   machine's other load weighs on both alike. `cluster_workloads` gives
 //!   the same for smaller and cheaper jobs: a CMA-ES generation of ESN-100
 //!   (λ = 19 genomes), and 200 genomes on K = 4 epochs (a quarter of the
-//!   compute per evaluation, as a faster simulator would give).
+//!   compute per evaluation, as a faster simulator would give). Beside
+//!   each, `master_cpu_us_per_eval`: the CPU time of this whole process
+//!   (every thread: the farm's, its runtime's) per evaluation while the
+//!   farm runs, what the master spends on the network, encoding and
+//!   bookkeeping of each evaluation it farms out; add
+//!   `cma_overhead_us_per_eval` for what one CMA-ES run's master costs per
+//!   evaluation (the headline `cluster_master_cpu_us_per_eval` is the
+//!   first workload's, `null` where the process's CPU time cannot be read).
 //!
 //! With `--rounds N` the single-thread figures above are measured `N`
 //! times, each round all of them in turn, and each figure reported is its
@@ -231,27 +238,33 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             ..args.cluster.clone()
         })?;
         let mut farm = crate::cli::evaluator(&args.cluster)?;
+        // The farm is described after the rounds: before them no worker
+        // has been connected to, and its count of ready workers would read 0.
         println!(
-            "throughput, in-process ({}) against the farm ({}), alternating rounds:",
-            local.describe(),
-            farm.describe()
+            "throughput, in-process ({}) against the farm of --workers, alternating rounds:",
+            local.describe()
         );
         let mut workloads = serde_json::Map::new();
         for (i, w) in Workload::ALL.iter().enumerate() {
             let t = w.measure(local.as_mut(), farm.as_mut(), args.seconds)?;
             println!(
-                "  {:<34} in-process {:>7.0} evals/s, farm {:>7.0} evals/s, efficiency {:.3} ({} jobs each, {:.2} ms per in-process job)",
+                "  {:<34} in-process {:>7.0} evals/s, farm {:>7.0} evals/s, efficiency {:.3} ({} jobs each, {:.2} ms per in-process job{})",
                 w.name,
                 t.local,
                 t.farm,
                 t.efficiency(),
                 t.jobs,
-                t.local_job_ms
+                t.local_job_ms,
+                t.farm_master_cpu_us
+                    .map(|m| format!("; the master's CPU {m:.1} us per farmed evaluation"))
+                    .unwrap_or_default()
             );
+            let master_cpu = t.farm_master_cpu_us.map(round);
             if i == 0 {
                 out["local_evals_per_s"] = json!(round(t.local));
                 out["cluster_evals_per_s"] = json!(round(t.farm));
                 out["cluster_efficiency"] = json!(round(t.efficiency()));
+                out["cluster_master_cpu_us_per_eval"] = json!(master_cpu);
             }
             workloads.insert(
                 w.name.into(),
@@ -260,9 +273,11 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                     "cluster_evals_per_s": round(t.farm),
                     "cluster_efficiency": round(t.efficiency()),
                     "local_job_ms": round(t.local_job_ms),
+                    "master_cpu_us_per_eval": master_cpu,
                 }),
             );
         }
+        println!("  the farm: {}", farm.describe());
         for s in farm.stats() {
             println!("  {s}");
         }
@@ -530,6 +545,9 @@ pub struct Throughput {
     pub jobs: u64,
     /// Wall time of one in-process job, ms.
     pub local_job_ms: f64,
+    /// CPU time of this process (all its threads) per evaluation while `b`
+    /// (the farm) ran, µs; `None` where it cannot be read.
+    pub farm_master_cpu_us: Option<f64>,
 }
 
 impl Throughput {
@@ -554,6 +572,7 @@ pub fn alternate(
     b.evaluate(&job(0))?;
     let per_round = seconds / f64::from(rounds.max(1));
     let (mut ta, mut tb) = (0f64, 0f64);
+    let mut cpu_b = Some(0u64);
     let (mut na, mut nb) = (0u64, 0u64);
     let (mut ja, mut jb) = (0u64, 0u64);
     let mut g = 1u64;
@@ -567,18 +586,24 @@ pub fn alternate(
         }
         ta += start.elapsed().as_secs_f64();
         // The same jobs on the other evaluator.
+        let cpu_start = process_cpu_ns();
         let start = Instant::now();
         for h in first..g {
             nb += b.evaluate(&job(h))?.len() as u64;
             jb += 1;
         }
         tb += start.elapsed().as_secs_f64();
+        cpu_b = match (cpu_b, cpu_start, process_cpu_ns()) {
+            (Some(sum), Some(s0), Some(s1)) => Some(sum + s1.saturating_sub(s0)),
+            _ => None,
+        };
     }
     Ok(Throughput {
         local: na as f64 / ta,
         farm: nb as f64 / tb,
         jobs: ja.min(jb),
         local_job_ms: ta / ja.max(1) as f64 * 1e3,
+        farm_master_cpu_us: cpu_b.map(|ns| ns as f64 / 1e3 / nb.max(1) as f64),
     })
 }
 
@@ -624,6 +649,22 @@ fn describe_machine(cpuinfo: &str, cores: usize) -> String {
         (Some(f), Some(m)) => format!("{model} (family {f}, model {m}), {cores}"),
         _ => format!("{model}, {cores}"),
     }
+}
+
+/// CPU time of this process so far, ns: the sum over its threads'
+/// `/proc/self/task/*/schedstat` (Linux; threads that have ended are not
+/// counted, so take differences over a span in which none ends: the
+/// farm's and the pool's threads live as long as they do); `None` where
+/// that cannot be read.
+fn process_cpu_ns() -> Option<u64> {
+    let mut sum = 0u64;
+    for task in std::fs::read_dir("/proc/self/task").ok()?.flatten() {
+        // A thread that ended since the listing has no file left: skip it.
+        if let Ok(stat) = std::fs::read_to_string(task.path().join("schedstat")) {
+            sum += stat.split_whitespace().next()?.parse::<u64>().ok()?;
+        }
+    }
+    Some(sum)
 }
 
 /// This thread's CPU time so far, ns (Linux); wall-clock ns elsewhere.

@@ -153,10 +153,26 @@ fn bench_with_a_real_worker_reports_the_cluster_efficiency() {
     assert!((farm / local / eff - 1.0).abs() < 2e-3, "{v}");
     let workloads = v["cluster_workloads"].as_object().expect("workloads");
     assert_eq!(workloads.len(), 3, "{v}");
+    // The master's CPU per farmed evaluation: positive, and at most what
+    // all of this machine's cores could spend in the wall time of one
+    // evaluation through the farm (a figure in the wrong unit, or taken
+    // over the wrong span, breaks the bound).
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
     for (name, w) in workloads {
         positive(&w["cluster_efficiency"], name);
         positive(&w["local_job_ms"], name);
+        let cpu = positive(&w["master_cpu_us_per_eval"], name);
+        let wall_us = 1e6 / positive(&w["cluster_evals_per_s"], name);
+        assert!(
+            cpu <= wall_us * cores,
+            "{name}: {cpu} us of CPU per {wall_us} us: {v}"
+        );
     }
+    assert_eq!(
+        v["cluster_master_cpu_us_per_eval"],
+        workloads["esn100, 200 genomes/job"]["master_cpu_us_per_eval"],
+        "{v}"
+    );
 }
 
 #[test]
