@@ -661,17 +661,23 @@ fn process_cpu_ns() -> Option<u64> {
     for task in std::fs::read_dir("/proc/self/task").ok()?.flatten() {
         // A thread that ended since the listing has no file left: skip it.
         if let Ok(stat) = std::fs::read_to_string(task.path().join("schedstat")) {
-            sum += stat.split_whitespace().next()?.parse::<u64>().ok()?;
+            sum += schedstat_ns(&stat)?;
         }
     }
     Some(sum)
+}
+
+/// The CPU time in the text of a `/proc` `schedstat` file (its first
+/// field), ns.
+fn schedstat_ns(text: &str) -> Option<u64> {
+    text.split_whitespace().next()?.parse().ok()
 }
 
 /// This thread's CPU time so far, ns (Linux); wall-clock ns elsewhere.
 fn thread_cpu_ns() -> u64 {
     std::fs::read_to_string("/proc/thread-self/schedstat")
         .ok()
-        .and_then(|s| s.split_whitespace().next()?.parse().ok())
+        .and_then(|s| schedstat_ns(&s))
         .unwrap_or_else(|| {
             static START: std::sync::OnceLock<Instant> = std::sync::OnceLock::new();
             START.get_or_init(Instant::now).elapsed().as_nanos() as u64

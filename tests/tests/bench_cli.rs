@@ -155,8 +155,8 @@ fn bench_with_a_real_worker_reports_the_cluster_efficiency() {
     assert_eq!(workloads.len(), 3, "{v}");
     // The master's CPU per farmed evaluation: positive, and at most what
     // all of this machine's cores could spend in the wall time of one
-    // evaluation through the farm (a figure in the wrong unit, or taken
-    // over the wrong span, breaks the bound).
+    // evaluation through the farm (a figure in ns rather than µs breaks
+    // the bound; one taken over the in-process rounds too may not).
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
     for (name, w) in workloads {
         positive(&w["cluster_efficiency"], name);
