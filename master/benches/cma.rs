@@ -128,9 +128,18 @@ fn bench(c: &mut Criterion<CpuTime>) {
     group.finish();
 }
 
+/// criterion draws its report's plots with plotters, which in this
+/// workspace renders text with the fonts registered at run time (the
+/// `ab_glyph` feature our pictures use): without one, its first plot panics
+/// with `FontUnavailable`. Register our embedded font first.
+fn config() -> Criterion<CpuTime> {
+    common::draw::ensure_font().expect("the embedded font");
+    Criterion::default().with_measurement(CpuTime)
+}
+
 criterion_group! {
     name = benches;
-    config = Criterion::default().with_measurement(CpuTime);
+    config = config();
     targets = bench
 }
 criterion_main!(benches);

@@ -61,5 +61,15 @@ fn bench(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench);
+/// See `benches/cma.rs`: criterion's plots need a registered font here.
+fn config() -> Criterion {
+    common::draw::ensure_font().expect("the embedded font");
+    Criterion::default()
+}
+
+criterion_group! {
+    name = benches;
+    config = config();
+    targets = bench
+}
 criterion_main!(benches);
