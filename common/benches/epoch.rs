@@ -375,8 +375,20 @@ fn bench_neat_build(c: &mut Criterion) {
     group.finish();
 }
 
+/// criterion draws its plots with plotters, which needs a font registered
+/// at run time once `common`'s `draw` feature is on (it turns on plotters'
+/// `ab_glyph`, as in `cargo bench --workspace`); without one the first plot
+/// panics with `FontUnavailable`.
+fn config() -> Criterion {
+    #[cfg(feature = "draw")]
+    common::draw::ensure_font().expect("the embedded font");
+    Criterion::default()
+}
+
 criterion_group!(
-    benches,
+    name = benches;
+    config = config();
+    targets =
     bench_neat_build,
     bench_prepare,
     bench_neat_batch,

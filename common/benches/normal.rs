@@ -46,5 +46,19 @@ fn bench_normal(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_normal);
+/// criterion draws its plots with plotters, which needs a font registered
+/// at run time once `common`'s `draw` feature is on (it turns on plotters'
+/// `ab_glyph`, as in `cargo bench --workspace`); without one the first plot
+/// panics with `FontUnavailable`.
+fn config() -> Criterion {
+    #[cfg(feature = "draw")]
+    common::draw::ensure_font().expect("the embedded font");
+    Criterion::default()
+}
+
+criterion_group! {
+    name = benches;
+    config = config();
+    targets = bench_normal
+}
 criterion_main!(benches);
