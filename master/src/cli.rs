@@ -476,12 +476,19 @@ fn run_label(p: &PendingRun, total: u64) -> String {
     format!("{} run {} ({}/{total})", p.cfg.name, p.index, p.place)
 }
 
+/// One pending run, its generation loop driven by the evaluator (on one of
+/// an in-process pool's threads: see [`Evaluator::drive`]).
 fn run_pending(
     p: &PendingRun,
     evaluator: &mut dyn Evaluator,
     progress: &mut Progress,
 ) -> Result<run::ChampionFile> {
-    run::run_one(p.cfg, p.index, &p.dir, evaluator, progress).with_context(|| {
+    let mut outcome = None;
+    evaluator.drive(&mut |ev| {
+        outcome = Some(run::run_one(p.cfg, p.index, &p.dir, ev, progress));
+    });
+    let outcome = outcome.expect("drive runs its body");
+    outcome.with_context(|| {
         format!(
             "{} run {} (its checkpoint is in {})",
             p.cfg.name,

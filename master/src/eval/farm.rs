@@ -1193,6 +1193,10 @@ impl Evaluator for Farm {
         self.run_job(job)
     }
 
+    fn drive(&mut self, body: &mut (dyn FnMut(&mut dyn Evaluator) + Send)) {
+        body(self)
+    }
+
     fn stats(&self) -> Vec<WorkerStats> {
         self.slots
             .iter()

@@ -13,7 +13,7 @@ use super::{EvalError, EvalJob, Evaluator, WorkerStats};
 /// default). Results in genome order; bit-identical to the farm's.
 #[derive(Debug)]
 pub struct LocalPool {
-    pool: rayon::ThreadPool,
+    pool: Arc<rayon::ThreadPool>,
     threads: usize,
     stats: WorkerStats,
     busy: Duration,
@@ -41,6 +41,7 @@ impl LocalPool {
             .thread_name(|i| format!("local-eval-{i}"))
             .build()
             .map_err(|e| EvalError::Start(e.to_string()))?;
+        let pool = Arc::new(pool);
         Ok(Self {
             pool,
             threads,
@@ -97,6 +98,34 @@ impl LocalPool {
     }
 }
 
+impl LocalPool {
+    /// The epochs being prepared ahead, once they are. From outside the
+    /// pool, a plain wait. From one of its threads (under
+    /// [`Evaluator::drive`]) the preparation may still sit in this thread's
+    /// own queue (with one thread, always): run the pool's pending work
+    /// until nothing is left to run here, and only then wait, for the
+    /// thread that took it.
+    fn wait_ahead(
+        &self,
+        done: &mpsc::Receiver<Result<Vec<PreparedEpoch>, EvalError>>,
+    ) -> Option<Result<Vec<PreparedEpoch>, EvalError>> {
+        if self.pool.current_thread_index().is_none() {
+            return done.recv().ok();
+        }
+        loop {
+            match done.try_recv() {
+                Ok(r) => return Some(r),
+                Err(mpsc::TryRecvError::Disconnected) => return None,
+                Err(mpsc::TryRecvError::Empty) => {
+                    if rayon::yield_now() != Some(rayon::Yield::Executed) {
+                        return done.recv().ok();
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// Prepare `epochs` on the current rayon pool, in parallel (each is a
 /// function of its description alone, so this changes nothing but the
 /// time; an invalid epoch is reported as [`common::PreparedEpoch::all`]
@@ -134,7 +163,7 @@ impl Evaluator for LocalPool {
             Arc::ptr_eq(&a.experiment, &job.experiment) && *a.epochs == *job.epochs
         });
         let ahead = if named { self.ahead.take() } else { None };
-        let prepared = match ahead.and_then(|a| a.done.recv().ok()) {
+        let prepared = match ahead.and_then(|a| self.wait_ahead(&a.done)) {
             Some(p) => {
                 self.used_ahead += 1;
                 p
@@ -165,6 +194,11 @@ impl Evaluator for LocalPool {
 
     fn describe(&self) -> String {
         format!("in-process, {} threads", self.threads)
+    }
+
+    fn drive(&mut self, body: &mut (dyn FnMut(&mut dyn Evaluator) + Send)) {
+        let pool = Arc::clone(&self.pool);
+        pool.install(|| body(self))
     }
 }
 
@@ -245,6 +279,49 @@ mod tests {
             assert_eq!(pool.evaluate(&wrong).expect("hinted"), want(&second));
             assert_eq!(pool.evaluate(&third).expect("third"), want(&third));
             assert_eq!(pool.jobs_prepared_ahead(), 1, "{threads} threads");
+        }
+    }
+
+    #[test]
+    fn a_driven_loop_runs_on_a_pool_thread_and_gets_the_same_results() {
+        let first = job(&[]);
+        let mut second = job(&[]);
+        second.epochs = epochs(first.experiment.spec(), 3, "t", 1, 16).into();
+        second.experiment = first.experiment.clone();
+        let mut hinted = first.clone();
+        hinted.next_epochs = Some(second.epochs.clone());
+        let want =
+            |j: &EvalJob| evaluate_batch(&j.experiment, &j.epochs, &j.genomes).expect("serial");
+        // One thread is the case where the epochs prepared ahead can only
+        // be prepared by the loop's own thread: it must not wait for them.
+        for threads in [1, 2] {
+            let (hinted, second) = (hinted.clone(), second.clone());
+            let (tx, rx) = mpsc::channel();
+            // On a thread of its own, so that a deadlock fails the test.
+            std::thread::spawn(move || {
+                let mut pool = LocalPool::new(Some(threads)).expect("pool");
+                let mut seen = Vec::new();
+                let mut results = Vec::new();
+                pool.drive(&mut |ev| {
+                    for j in [&hinted, &second, &hinted, &second] {
+                        seen.push(rayon::current_thread_index());
+                        results.push((ev.evaluate(j).expect("driven"), want(j)));
+                    }
+                });
+                let _ = tx.send((seen, results, pool.jobs_prepared_ahead()));
+            });
+            let (seen, results, ahead) = rx
+                .recv_timeout(Duration::from_secs(120))
+                .unwrap_or_else(|e| panic!("{threads} threads: the driven loop hung ({e})"));
+            assert_eq!(seen.len(), 4, "{threads} threads");
+            assert!(
+                seen.iter().all(|i| i.is_some()),
+                "{threads} threads: {seen:?}"
+            );
+            for (k, (got, want)) in results.iter().enumerate() {
+                assert_eq!(got, want, "{threads} threads, job {k}");
+            }
+            assert_eq!(ahead, 2, "{threads} threads");
         }
     }
 

@@ -156,6 +156,14 @@ pub trait Evaluator {
     fn stats(&self) -> Vec<WorkerStats>;
     /// One line saying what this evaluator is (`in-process, 2 threads`).
     fn describe(&self) -> String;
+    /// Run `body`, a loop that calls [`Evaluator::evaluate`] between its
+    /// optimiser's steps, on the thread this evaluator wants it on: the
+    /// farm, on the caller's; [`LocalPool`], on one of its own threads, so
+    /// that the optimiser's thread is one of the pool's, not one more to
+    /// put to sleep and wake at every generation (and to share the cores
+    /// with the pool while epochs are prepared ahead). Calling
+    /// [`Evaluator::evaluate`] without it gives the same results.
+    fn drive(&mut self, body: &mut (dyn FnMut(&mut dyn Evaluator) + Send));
 }
 
 /// Compare two evaluations of one genome bit for bit (`-0.0 != 0.0`);
