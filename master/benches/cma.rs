@@ -6,13 +6,16 @@
 //! inflate it, and the throughput is in evaluations: time per evaluation is
 //! `1 / thrpt`. The lazy eigendecomposition runs at its normal rate inside
 //! the measurement, so its cost is amortised as in a real run. The state is
-//! warmed up for 20 generations first. `eigen/<n>` times one nalgebra
-//! symmetric eigendecomposition, for reference.
+//! warmed up for 20 generations first. `eigen/nalgebra/<n>` times one
+//! nalgebra symmetric eigendecomposition, `eigen/ours/<n>` CMA-ES's (the
+//! same bits, its QR rotations compiled for the CPU).
 
 use std::time::Duration;
 
+use common::lockstep::Isa;
 use criterion::measurement::{Measurement, ValueFormatter};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use master::optim::cma::eigen::symmetric_eigen;
 use master::optim::cma::{CmaEs, CmaOptions, CovarianceMode};
 use master::optim::vickrey::positional;
 use master::optim::{CandidateId, Optimizer};
@@ -121,8 +124,11 @@ fn bench(c: &mut Criterion<CpuTime>) {
     for n in [200usize, 1000] {
         let a = DMatrix::<f64>::from_fn(n, n, |i, j| ((i * 7 + j * 13) % 17) as f64 / 17.0);
         let spd = &a * a.transpose() + DMatrix::<f64>::identity(n, n);
-        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+        group.bench_with_input(BenchmarkId::new("nalgebra", n), &n, |b, _| {
             b.iter(|| SymmetricEigen::new(spd.clone()))
+        });
+        group.bench_with_input(BenchmarkId::new("ours", n), &n, |b, _| {
+            b.iter(|| symmetric_eigen(Isa::detect(), spd.clone()))
         });
     }
     group.finish();

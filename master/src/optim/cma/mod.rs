@@ -4,7 +4,8 @@
 //! A Tutorial* (arXiv:1604.00772), with the active (negative-weight)
 //! covariance update of Jastrebski and Arnold (CEC 2006) in the form pycma
 //! uses by default, and its strategy parameters as pycma 4.x computes them
-//! (see [`params`]). The eigendecomposition of `C` (nalgebra) is lazy: it is
+//! (see [`params`]). The eigendecomposition of `C` (nalgebra's, bit for bit,
+//! its rotations compiled for the CPU: see [`eigen`]) is lazy: it is
 //! refreshed when `eigen_gap_factor / (c_1 + c_μ) / n / 10` generations of
 //! updates have accumulated, pycma's rule scaled by an option (default 20,
 //! see [`CmaOptions::eigen_gap_factor`]; 1 is pycma's rate).
@@ -40,6 +41,7 @@
 //! assert!(es.best().unwrap().0 < 1e-10);
 //! ```
 
+pub mod eigen;
 mod gemm;
 pub mod options;
 pub mod params;
@@ -50,7 +52,7 @@ use std::collections::VecDeque;
 use common::lockstep::Isa;
 use common::math;
 use common::normal::StandardNormal;
-use nalgebra::{DMatrix, DVector, SymmetricEigen};
+use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -311,13 +313,13 @@ impl CmaEs {
         // As pycma: a failed decomposition (non-positive eigenvalue) adds the
         // smallest old variance to the diagonal and tries again.
         for _attempt in 0..4 {
-            let eig = SymmetricEigen::new(c.clone());
-            let ok = eig.eigenvalues.iter().all(|v| v.is_finite() && *v > 0.0);
+            let (values, vectors) = eigen::symmetric_eigen(Isa::detect(), c.clone());
+            let ok = values.iter().all(|v| v.is_finite() && *v > 0.0);
             if ok {
-                for (di, ev) in d.iter_mut().zip(eig.eigenvalues.iter()) {
+                for (di, ev) in d.iter_mut().zip(values.iter()) {
                     *di = ev.sqrt();
                 }
-                *b = eig.eigenvectors;
+                *b = vectors;
                 break;
             }
             let min_d2 = d.iter().fold(f64::INFINITY, |m, v| m.min(*v)).powi(2);
