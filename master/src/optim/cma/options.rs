@@ -1,4 +1,4 @@
-//! Options of [`CmaEs`](super::CmaEs), validated by [`CmaOptions::build`].
+//! Options of [`CmaEs`], validated by [`CmaOptions::build`].
 //!
 //! Defaults are pycma's (`cma.CMAOptions()`, version 4.x) where pycma has
 //! the option; every one is a plain serde field so that an experiment file
