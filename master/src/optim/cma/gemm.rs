@@ -11,9 +11,10 @@
 //! products added in `k` order, each `*` and `+` rounded separately (Rust
 //! never fuses them), or `Σ_k` from `+0` when `β = 0` (then `C`'s old
 //! values are ignored, NaN included, as BLAS does). `C` is computed in
-//! tiles of 8 rows by 4 columns kept in registers over the whole `k` loop:
-//! per product step, 8 contiguous elements of a column of `A` (nalgebra's
-//! storage is column-major) times 4 broadcast elements of `B`, which the
+//! tiles of 8 rows (16 with AVX-512) by 4 columns kept in registers over the
+//! whole `k` loop: per product step, 8 (16) contiguous elements of a column
+//! of `A` (nalgebra's storage is column-major) times 4 broadcast elements of
+//! `B`, which the
 //! compiler vectorises without changing any element's arithmetic (each
 //! element still adds its own products one by one in `k` order; tested
 //! bitwise against that sum written out). It is compiled for AVX-512F, AVX2
@@ -61,39 +62,63 @@ pub fn gemm(
         k == 0 || b.data.len() >= (n - 1) * b.ld + k,
         "gemm: B too short"
     );
+    /// Tiles of `MR × NR` elements of `C` held in registers over the whole
+    /// `k` loop (one load and store of `C` per tile instead of one per
+    /// product); each element's sum is the same sequence whatever the tile.
     #[inline(always)]
-    fn body((m, n, k): (usize, usize, usize), beta: f64, c: &mut [f64], ldc: usize, a: Cm, b: Cm) {
-        // Tiles of `MR × NR` elements of `C` held in registers over the
-        // whole `k` loop (one load and store of `C` per tile instead of one
-        // per product); each element's sum is the same sequence either way.
-        let nt = n - n % NR;
-        for j0 in (0..nt).step_by(NR) {
-            panel::<NR>((m, k), j0, beta, c, ldc, a, b);
-        }
-        for j0 in nt..n {
-            panel::<1>((m, k), j0, beta, c, ldc, a, b);
-        }
-    }
-    let d = (m, n, k);
-    common::isa_call!(isa, body(
-        d: (usize, usize, usize),
+    fn body<const MR: usize, const NR: usize>(
+        (m, n, k): (usize, usize, usize),
         beta: f64,
         c: &mut [f64],
         ldc: usize,
         a: Cm,
         b: Cm,
-    ) -> ())
+    ) {
+        let nt = n - n % NR;
+        for j0 in (0..nt).step_by(NR) {
+            panel::<MR, NR>((m, k), j0, beta, c, ldc, a, b);
+        }
+        for j0 in nt..n {
+            panel::<MR, 1>((m, k), j0, beta, c, ldc, a, b);
+        }
+    }
+    /// AVX-512: 16 × 4 tiles, eight registers of sums (enough independent
+    /// additions to hide their latency).
+    #[inline(always)]
+    fn wide(d: (usize, usize, usize), beta: f64, c: &mut [f64], ldc: usize, a: Cm, b: Cm) {
+        body::<16, 4>(d, beta, c, ldc, a, b)
+    }
+    /// AVX2 and the baseline: 8 × 4 tiles (eight AVX2 registers of sums).
+    #[inline(always)]
+    fn narrow(d: (usize, usize, usize), beta: f64, c: &mut [f64], ldc: usize, a: Cm, b: Cm) {
+        body::<8, 4>(d, beta, c, ldc, a, b)
+    }
+    let d = (m, n, k);
+    if isa == Isa::Avx512 {
+        common::isa_call!(isa, wide(
+            d: (usize, usize, usize),
+            beta: f64,
+            c: &mut [f64],
+            ldc: usize,
+            a: Cm,
+            b: Cm,
+        ) -> ())
+    } else {
+        common::isa_call!(isa, narrow(
+            d: (usize, usize, usize),
+            beta: f64,
+            c: &mut [f64],
+            ldc: usize,
+            a: Cm,
+            b: Cm,
+        ) -> ())
+    }
 }
 
-/// Rows of a register tile (two AVX2 registers of `f64`, one AVX-512).
-const MR: usize = 8;
-/// Columns of a register tile.
-const NR: usize = 4;
-
-/// Columns `j0..j0 + N` of `C`, all `m` rows: [`MR`]-row tiles, then the
+/// Columns `j0..j0 + N` of `C`, all `m` rows: `MR`-row tiles, then the
 /// remaining rows one at a time.
 #[inline(always)]
-fn panel<const N: usize>(
+fn panel<const MR: usize, const N: usize>(
     (m, k): (usize, usize),
     j0: usize,
     beta: f64,
