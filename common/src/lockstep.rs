@@ -155,7 +155,7 @@ macro_rules! dispatch {
 
 /// Call `body(args..)` compiled for `isa`: named `#[target_feature]`
 /// functions around `body`, which must be `#[inline(always)]` so that it is
-/// compiled into each of them. For bodies too large for [`dispatch!`]'s
+/// compiled into each of them. For bodies too large for `dispatch!`'s
 /// closure: a closure that outgrows the inliner is not inlined into its
 /// target-feature wrapper and runs compiled for the baseline (the lockstep
 /// loop once did, at a quarter of a table1 run's speed; the pooled loop and
@@ -313,7 +313,7 @@ struct RowGroup {
 }
 
 /// The run-wide, genome-independent part of a lane ESN: `W` and `W_in` in
-/// groups of [`ROWS`] rows (rows sorted by their number of non-zeros so that
+/// groups of `ROWS` rows (rows sorted by their number of non-zeros so that
 /// a group's rows have nearly the same length; each row's non-zeros in
 /// ascending column order, `f32` rounding of the canonical values). Built
 /// once per batch.
@@ -1083,7 +1083,7 @@ fn run_pooled(
 }
 
 /// A batch of ESN genomes through all `prepared` epochs with the lanes
-/// shared by the batch (see [`EsnPool`]): bitwise the results of
+/// shared by the batch (see `EsnPool`): bitwise the results of
 /// [`evaluate_lockstep`] on each genome, without the lanes that idle once
 /// their robot froze. `None` if the experiment's controller is not an ESN
 /// (the caller then runs [`evaluate_lockstep`] per genome); a bad genome is
@@ -1754,7 +1754,7 @@ pub fn neat_networks_at_once(isa: Isa) -> usize {
 
 /// Every NEAT genome of `genomes` through all `prepared` epochs,
 /// [`neat_networks_at_once`] (genome, group of [`LANES`] epochs) at a time
-/// ([`run_neat_four`], [`run_neat_two`]): the
+/// (`run_neat_four`, `run_neat_two`): the
 /// results are bitwise [`evaluate_lockstep`]'s on each genome. `None` when
 /// the experiment's controller is not NEAT or there are no epochs (the
 /// caller then runs [`evaluate_lockstep`] per genome); a genome that does

@@ -82,37 +82,36 @@ pub fn gemm(
             panel::<MR, 1>((m, k), j0, beta, c, ldc, a, b);
         }
     }
-    /// AVX-512: 16 × 4 tiles, eight registers of sums (enough independent
-    /// additions to hide their latency).
+    /// The tile for the instruction set: 16 × 4 with AVX-512 (eight
+    /// registers of sums, enough independent additions to hide their
+    /// latency), 8 × 4 otherwise (eight AVX2 registers).
     #[inline(always)]
-    fn wide(d: (usize, usize, usize), beta: f64, c: &mut [f64], ldc: usize, a: Cm, b: Cm) {
-        body::<16, 4>(d, beta, c, ldc, a, b)
-    }
-    /// AVX2 and the baseline: 8 × 4 tiles (eight AVX2 registers of sums).
-    #[inline(always)]
-    fn narrow(d: (usize, usize, usize), beta: f64, c: &mut [f64], ldc: usize, a: Cm, b: Cm) {
-        body::<8, 4>(d, beta, c, ldc, a, b)
+    fn tiled(
+        wide: bool,
+        d: (usize, usize, usize),
+        beta: f64,
+        c: &mut [f64],
+        ldc: usize,
+        a: Cm,
+        b: Cm,
+    ) {
+        if wide {
+            body::<16, 4>(d, beta, c, ldc, a, b)
+        } else {
+            body::<8, 4>(d, beta, c, ldc, a, b)
+        }
     }
     let d = (m, n, k);
-    if isa == Isa::Avx512 {
-        common::isa_call!(isa, wide(
-            d: (usize, usize, usize),
-            beta: f64,
-            c: &mut [f64],
-            ldc: usize,
-            a: Cm,
-            b: Cm,
-        ) -> ())
-    } else {
-        common::isa_call!(isa, narrow(
-            d: (usize, usize, usize),
-            beta: f64,
-            c: &mut [f64],
-            ldc: usize,
-            a: Cm,
-            b: Cm,
-        ) -> ())
-    }
+    let wide = isa == Isa::Avx512;
+    common::isa_call!(isa, tiled(
+        wide: bool,
+        d: (usize, usize, usize),
+        beta: f64,
+        c: &mut [f64],
+        ldc: usize,
+        a: Cm,
+        b: Cm,
+    ) -> ())
 }
 
 /// Columns `j0..j0 + N` of `C`, all `m` rows: `MR`-row tiles, then the

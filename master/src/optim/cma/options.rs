@@ -44,9 +44,10 @@ pub struct CmaOptions {
     /// `1/(c1+cμ)/n/10` generations: 1 = pycma's rate, larger = rarer
     /// decompositions (cheaper, slightly staler sampling). > 0.
     ///
-    /// Default 20: nalgebra's eigensolver is slower than LAPACK (5 ms of
-    /// CPU at n = 200), so at pycma's rate it costs about 130 µs per
-    /// evaluation at n = 200; at 20× it costs under 20 µs, and the median
+    /// Default 20: nalgebra's eigensolver (which [`super::eigen`] follows
+    /// bit for bit) is slower than LAPACK (1.7-5 ms of CPU at n = 200, by
+    /// machine), so at pycma's rate ask + tell cost 50-130 µs per
+    /// evaluation at n = 200; at 20× they cost 8-20 µs, and the median
     /// evaluations to 1e-8 moved by less than 4% at n = 10 (sphere,
     /// ellipsoid, rosenbrock, 51 seeds) and 1.2% on the n = 40 ellipsoid.
     pub eigen_gap_factor: f64,
