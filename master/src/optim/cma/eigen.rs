@@ -481,6 +481,23 @@ mod tests {
     }
 
     #[test]
+    fn non_finite_entries_end_without_a_panic_or_a_hang() {
+        for isa in isas() {
+            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                for n in [1, 2, 3, 7, 40] {
+                    let mut m = DMatrix::identity(n, n);
+                    m[(n - 1, 0)] = bad;
+                    let (values, vectors) = symmetric_eigen(isa, m.clone());
+                    assert_eq!((values.len(), vectors.shape()), (n, (n, n)));
+                    let all = DMatrix::from_element(n, n, bad);
+                    let (values, _) = symmetric_eigen(isa, all);
+                    assert_eq!(values.len(), n);
+                }
+            }
+        }
+    }
+
+    #[test]
     fn a_covariance_from_a_real_run_decomposes_as_nalgebras() {
         // C after many rank-one and rank-mu updates is what CMA-ES feeds it:
         // built here as a sum of outer products with decaying weights.
