@@ -8,7 +8,7 @@
 //! the measurement, so its cost is amortised as in a real run. The state is
 //! warmed up for 20 generations first. `eigen/nalgebra/<n>` times one
 //! nalgebra symmetric eigendecomposition, `eigen/ours/<n>` CMA-ES's (the
-//! same bits, its QR rotations compiled for the CPU).
+//! same bits, compiled for the CPU).
 
 use std::time::Duration;
 

@@ -96,9 +96,7 @@ impl LocalPool {
             done,
         });
     }
-}
 
-impl LocalPool {
     /// The epochs being prepared ahead, once they are. From outside the
     /// pool, a plain wait. From one of its threads (under
     /// [`Evaluator::drive`]) the preparation may still sit in this thread's
@@ -251,14 +249,23 @@ mod tests {
         }
     }
 
-    #[test]
-    fn epochs_prepared_ahead_give_the_same_results_and_a_wrong_hint_is_ignored() {
+    /// Two jobs of one experiment on different epochs.
+    fn two_jobs() -> (EvalJob, EvalJob) {
         let first = job(&[]);
         let mut second = job(&[]);
         second.epochs = epochs(first.experiment.spec(), 3, "t", 1, 16).into();
         second.experiment = first.experiment.clone();
-        let want =
-            |j: &EvalJob| evaluate_batch(&j.experiment, &j.epochs, &j.genomes).expect("serial");
+        (first, second)
+    }
+
+    /// A job's results by the serial reference.
+    fn want(j: &EvalJob) -> Vec<GenomeEval> {
+        evaluate_batch(&j.experiment, &j.epochs, &j.genomes).expect("serial")
+    }
+
+    #[test]
+    fn epochs_prepared_ahead_give_the_same_results_and_a_wrong_hint_is_ignored() {
+        let (first, second) = two_jobs();
         for threads in [1, 2] {
             let mut pool = LocalPool::new(Some(threads)).expect("pool");
             // A right hint: the second job uses the epochs prepared ahead.
@@ -284,14 +291,9 @@ mod tests {
 
     #[test]
     fn a_driven_loop_runs_on_a_pool_thread_and_gets_the_same_results() {
-        let first = job(&[]);
-        let mut second = job(&[]);
-        second.epochs = epochs(first.experiment.spec(), 3, "t", 1, 16).into();
-        second.experiment = first.experiment.clone();
+        let (first, second) = two_jobs();
         let mut hinted = first.clone();
         hinted.next_epochs = Some(second.epochs.clone());
-        let want =
-            |j: &EvalJob| evaluate_batch(&j.experiment, &j.epochs, &j.genomes).expect("serial");
         // One thread is the case where the epochs prepared ahead can only
         // be prepared by the loop's own thread: it must not wait for them.
         for threads in [1, 2] {

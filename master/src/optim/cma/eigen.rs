@@ -61,7 +61,8 @@ fn decompose(isa: Isa, mut m: DMatrix<f64>) -> (DVector<f64>, DMatrix<f64>) {
 /// partial sum `l` (separate multiply and add, as in the scalar code).
 #[inline(always)]
 fn dot(isa: Isa, x: &[f64], y: &[f64]) -> f64 {
-    let n = x.len().min(y.len());
+    debug_assert_eq!(x.len(), y.len(), "dot: lengths");
+    let n = x.len();
     let (x, y) = (&x[..n], &y[..n]);
     let blocks = n / 8;
     #[cfg(target_arch = "x86_64")]
@@ -385,10 +386,13 @@ mod tests {
         &a * a.transpose() + DMatrix::identity(n, n) * shift
     }
 
+    fn bits(v: &[f64]) -> Vec<u64> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
     fn assert_bitwise(isa: Isa, m: &DMatrix<f64>, what: &str) {
         let want = SymmetricEigen::new(m.clone());
         let (values, vectors) = symmetric_eigen(isa, m.clone());
-        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(
             bits(values.as_slice()),
             bits(want.eigenvalues.as_slice()),
@@ -415,34 +419,32 @@ mod tests {
     fn the_tridiagonal_reduction_and_q_are_nalgebras_bitwise() {
         use nalgebra::linalg::SymmetricTridiagonal;
         let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        for (isa, &n) in isas()
-            .into_iter()
-            .flat_map(|i| [1, 2, 3, 9, 16, 33, 100].iter().map(move |n| (i, n)))
-        {
-            let m = random_spd(&mut r, n, 0.5);
-            let (want_q, want_diag, want_off) = SymmetricTridiagonal::new(m.clone()).unpack();
-            let mut a = m.clone();
-            let off = tridiagonalize(isa, a.as_mut_slice(), n);
-            let mut q = DMatrix::identity(n, n);
-            assemble_q(isa, q.as_mut_slice(), a.as_slice(), &off, n);
-            let diag: Vec<f64> = (0..n).map(|i| a[(i, i)]).collect();
-            let off: Vec<f64> = off.iter().map(|v| v.abs()).collect();
-            assert_eq!(
-                bits(&diag),
-                bits(want_diag.as_slice()),
-                "n = {n} on {isa:?}: diagonal"
-            );
-            assert_eq!(
-                bits(&off),
-                bits(want_off.as_slice()),
-                "n = {n} on {isa:?}: off-diagonal"
-            );
-            assert_eq!(
-                bits(q.as_slice()),
-                bits(want_q.as_slice()),
-                "n = {n} on {isa:?}: Q"
-            );
+        for isa in isas() {
+            for n in [1, 2, 3, 9, 16, 33, 100] {
+                let m = random_spd(&mut r, n, 0.5);
+                let (want_q, want_diag, want_off) = SymmetricTridiagonal::new(m.clone()).unpack();
+                let mut a = m.clone();
+                let off = tridiagonalize(isa, a.as_mut_slice(), n);
+                let mut q = DMatrix::identity(n, n);
+                assemble_q(isa, q.as_mut_slice(), a.as_slice(), &off, n);
+                let diag: Vec<f64> = (0..n).map(|i| a[(i, i)]).collect();
+                let off: Vec<f64> = off.iter().map(|v| v.abs()).collect();
+                assert_eq!(
+                    bits(&diag),
+                    bits(want_diag.as_slice()),
+                    "n = {n} on {isa:?}: diagonal"
+                );
+                assert_eq!(
+                    bits(&off),
+                    bits(want_off.as_slice()),
+                    "n = {n} on {isa:?}: off-diagonal"
+                );
+                assert_eq!(
+                    bits(q.as_slice()),
+                    bits(want_q.as_slice()),
+                    "n = {n} on {isa:?}: Q"
+                );
+            }
         }
     }
 

@@ -4,8 +4,8 @@
 //! A Tutorial* (arXiv:1604.00772), with the active (negative-weight)
 //! covariance update of Jastrebski and Arnold (CEC 2006) in the form pycma
 //! uses by default, and its strategy parameters as pycma 4.x computes them
-//! (see [`params`]). The eigendecomposition of `C` (nalgebra's, bit for bit,
-//! its rotations compiled for the CPU: see [`eigen`]) is lazy: it is
+//! (see [`params`]). The eigendecomposition of `C` (nalgebra's algorithm, bit for
+//! bit, compiled for the CPU: see [`eigen`]) is lazy: it is
 //! refreshed when `eigen_gap_factor / (c_1 + c_μ) / n / 10` generations of
 //! updates have accumulated, pycma's rule scaled by an option (default 20,
 //! see [`CmaOptions::eigen_gap_factor`]; 1 is pycma's rate).
