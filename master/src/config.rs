@@ -156,13 +156,35 @@ pub struct RunSettings {
     /// Fresh epochs of the champion's final test (default 1,000).
     pub final_test_epochs: u32,
     /// Write a checkpoint every this many generations; unset (the
-    /// default), at every monitoring point (every `monitor_every`
-    /// evaluations) and at the end. A checkpoint holds the optimiser's whole
-    /// state (CMA-ES's 200 x 200 covariance is about 2 MB of JSON), so
-    /// writing it every few of CMA-ES's short generations costs more than
-    /// it saves.
+    /// default), at monitoring points (every `monitor_every` evaluations)
+    /// at least `checkpoint_seconds` apart, and at the end. A checkpoint
+    /// holds the optimiser's whole state (CMA-ES's 200 x 200 covariance is
+    /// about 2 MB of JSON), so writing it every few of CMA-ES's short
+    /// generations costs more than it saves.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub checkpoint_every: Option<u64>,
+    /// With `checkpoint_every` unset: the least wall time, in seconds,
+    /// between two checkpoints at monitoring points (unset: 10; `0`: one at
+    /// every monitoring point). A run killed loses at most this much work
+    /// plus one monitoring interval; which checkpoints were written never
+    /// changes a result (a resumed run writes the same files).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checkpoint_seconds: Option<f64>,
+}
+
+/// The default of [`RunSettings::checkpoint_seconds`].
+pub const DEFAULT_CHECKPOINT_SECONDS: f64 = 10.0;
+
+impl RunSettings {
+    /// The least time between checkpoints at monitoring points (see
+    /// [`RunSettings::checkpoint_seconds`]).
+    pub fn checkpoint_interval(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(
+            self.checkpoint_seconds
+                .unwrap_or(DEFAULT_CHECKPOINT_SECONDS)
+                .clamp(0.0, 1e9),
+        )
+    }
 }
 
 impl Default for RunSettings {
@@ -175,6 +197,7 @@ impl Default for RunSettings {
             test_epochs: 100,
             final_test_epochs: 1_000,
             checkpoint_every: None,
+            checkpoint_seconds: None,
         }
     }
 }
@@ -337,6 +360,15 @@ impl RunConfig {
                 "0".to_string(),
             ));
         }
+        if let Some(secs) = r.checkpoint_seconds {
+            if !(secs.is_finite() && (0.0..=1e9).contains(&secs)) {
+                return Err(bad(
+                    "run.checkpoint_seconds",
+                    "a number of seconds in [0, 1e9] (0: at every monitoring point)",
+                    secs.to_string(),
+                ));
+            }
+        }
         use common::controller::ControllerSpec;
         match (&self.optimizer, &self.experiment.controller) {
             (OptimizerConfig::Cma(c), ControllerSpec::Mlp(_) | ControllerSpec::Esn(_)) => {
@@ -449,6 +481,14 @@ mod tests {
             (
                 "name = \"x\"\n[run]\ncheckpoint_every = 0\n",
                 "run.checkpoint_every",
+            ),
+            (
+                "name = \"x\"\n[run]\ncheckpoint_seconds = -1.0\n",
+                "run.checkpoint_seconds",
+            ),
+            (
+                "name = \"x\"\n[run]\ncheckpoint_seconds = nan\n",
+                "run.checkpoint_seconds",
             ),
             ("name = \"x\"\n[optimizer]\nkind = \"cma\"\nsigma0 = -1.0\n", "optimizer.sigma0"),
             ("name = \"a/b\"\n", "name"),

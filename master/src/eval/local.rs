@@ -116,12 +116,35 @@ impl LocalPool {
                 Err(mpsc::TryRecvError::Disconnected) => return None,
                 Err(mpsc::TryRecvError::Empty) => {
                     if rayon::yield_now() != Some(rayon::Yield::Executed) {
-                        return done.recv().ok();
+                        return spin_then_recv(done);
                     }
                 }
             }
         }
     }
+}
+
+/// How long a pool thread with nothing left to run spins on the epochs
+/// prepared ahead before it sleeps: what is left then is the other thread's
+/// last epoch or two (each some microseconds), and putting a virtual
+/// machine's core to sleep and waking it costs more than that.
+const AHEAD_SPIN: Duration = Duration::from_micros(50);
+
+/// `done.recv()`, after polling it for up to [`AHEAD_SPIN`].
+fn spin_then_recv<T>(done: &mpsc::Receiver<T>) -> Option<T> {
+    let start = Instant::now();
+    while start.elapsed() < AHEAD_SPIN {
+        match done.try_recv() {
+            Ok(r) => return Some(r),
+            Err(mpsc::TryRecvError::Disconnected) => return None,
+            Err(mpsc::TryRecvError::Empty) => {
+                for _ in 0..64 {
+                    std::hint::spin_loop();
+                }
+            }
+        }
+    }
+    done.recv().ok()
 }
 
 /// Prepare `epochs` on the current rayon pool, in parallel (each is a

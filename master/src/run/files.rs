@@ -3,7 +3,7 @@
 //! again, byte for byte), and atomic whole-file writes.
 
 use std::fs::{File, OpenOptions};
-use std::io::Write;
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 /// Errors writing or reading run files; they carry the path.
@@ -37,12 +37,20 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
     std::fs::rename(&tmp, path).map_err(ctx(path))
 }
 
-/// An append-only CSV file with a fixed header.
+/// An append-only CSV file with a fixed header. Rows are buffered and
+/// reach the file at each [`Csv::sync`] (every checkpoint), when the buffer
+/// fills, and when the `Csv` is dropped: a killed run loses only rows that
+/// followed its last checkpoint, which a resumed run truncates and writes
+/// again anyway.
 pub struct Csv {
     path: PathBuf,
-    file: File,
+    file: BufWriter<File>,
     len: u64,
 }
+
+/// Bytes of rows held before they are written (a few hundred of CMA-ES's
+/// rows; one write instead of one per row).
+const CSV_BUFFER: usize = 64 * 1024;
 
 impl Csv {
     /// Create `path` with `header` (a new run), or reopen it truncated to
@@ -55,7 +63,7 @@ impl Csv {
                 file.write_all(line.as_bytes()).map_err(ctx(path))?;
                 Ok(Self {
                     path: path.to_path_buf(),
-                    file,
+                    file: BufWriter::with_capacity(CSV_BUFFER, file),
                     len: line.len() as u64,
                 })
             }
@@ -75,27 +83,32 @@ impl Csv {
                     });
                 }
                 file.set_len(len).map_err(ctx(path))?;
-                let mut csv = Self {
-                    path: path.to_path_buf(),
-                    file,
-                    len,
-                };
                 use std::io::Seek;
-                csv.file
-                    .seek(std::io::SeekFrom::Start(len))
-                    .map_err(ctx(&csv.path))?;
-                Ok(csv)
+                let mut file = file;
+                file.seek(std::io::SeekFrom::Start(len))
+                    .map_err(ctx(path))?;
+                Ok(Self {
+                    path: path.to_path_buf(),
+                    file: BufWriter::with_capacity(CSV_BUFFER, file),
+                    len,
+                })
             }
         }
     }
 
     /// Append one row; fields are written as given.
     pub fn row(&mut self, fields: &[String]) -> Result<(), FileError> {
-        let line = format!("{}\n", fields.join(","));
-        self.file
-            .write_all(line.as_bytes())
-            .map_err(ctx(&self.path))?;
-        self.len += line.len() as u64;
+        let mut len = 0;
+        for (i, field) in fields.iter().enumerate() {
+            let sep: &[u8] = if i == 0 { b"" } else { b"," };
+            self.file.write_all(sep).map_err(ctx(&self.path))?;
+            self.file
+                .write_all(field.as_bytes())
+                .map_err(ctx(&self.path))?;
+            len += sep.len() + field.len();
+        }
+        self.file.write_all(b"\n").map_err(ctx(&self.path))?;
+        self.len += len as u64 + 1;
         Ok(())
     }
 
@@ -107,7 +120,7 @@ impl Csv {
     /// Flush to the OS and disk (before a checkpoint is written).
     pub fn sync(&mut self) -> Result<(), FileError> {
         self.file.flush().map_err(ctx(&self.path))?;
-        self.file.sync_data().map_err(ctx(&self.path))
+        self.file.get_ref().sync_data().map_err(ctx(&self.path))
     }
 }
 
@@ -143,6 +156,23 @@ mod tests {
             Csv::open(&p, &["x"], Some(1_000)).is_err(),
             "a shorter file is refused"
         );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn rows_reach_the_file_at_sync_and_when_dropped() {
+        let dir = std::env::temp_dir().join(format!("csv-buf-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("b.csv");
+        let mut c = Csv::open(&p, &["a", "b", "c"], None).unwrap();
+        c.row(&["1".into(), "".into(), "3".into()]).unwrap();
+        c.sync().unwrap();
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "a,b,c\n1,,3\n");
+        assert_eq!(c.bytes_written(), 11);
+        c.row(&["4".into(), "5".into(), "6".into()]).unwrap();
+        assert_eq!(c.bytes_written(), 17, "counted when buffered");
+        drop(c);
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "a,b,c\n1,,3\n4,5,6\n");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

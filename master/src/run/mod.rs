@@ -23,7 +23,7 @@ pub mod stats;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
@@ -251,6 +251,10 @@ pub fn run_one(
 
     let k = spec.epoch.epochs as usize;
     let budget = cfg.run.budget;
+    // Checkpoints at monitoring points at least this far apart (the first
+    // one of this process at the first monitoring point).
+    let checkpoint_floor = cfg.run.checkpoint_interval();
+    let mut last_checkpoint: Option<Instant> = None;
     while !st.finished && st.evaluations < budget && st.optimizer.stop().is_none() {
         let started = Instant::now();
         let candidates = st.optimizer.ask()?;
@@ -332,12 +336,17 @@ pub fn run_one(
             best: raw[best_i],
             evals_per_second: eps,
         });
-        let checkpoint = match cfg.run.checkpoint_every {
-            Some(every) => st.generation % every == 0,
-            None => monitored,
-        };
-        if checkpoint || done {
+        let since = last_checkpoint.map(|t| t.elapsed());
+        let due = checkpoint_due(
+            cfg.run.checkpoint_every,
+            st.generation,
+            monitored,
+            since,
+            checkpoint_floor,
+        );
+        if due || done {
             save_checkpoint(&mut st, &ckpt_path, &mut gens, &mut mons, &mut timing)?;
+            last_checkpoint = Some(Instant::now());
         }
     }
 
@@ -372,6 +381,23 @@ pub fn run_one(
     save_checkpoint(&mut st, &ckpt_path, &mut gens, &mut mons, &mut timing)?;
     observer.finished(Some(&champion_file.final_test));
     Ok(champion_file)
+}
+
+/// Whether generation `generation` writes a checkpoint (besides the run's
+/// last one, always written): every `every` generations if set, else at a
+/// monitoring point once `floor` has passed `since` the last checkpoint
+/// (`None`: none yet in this process).
+fn checkpoint_due(
+    every: Option<u64>,
+    generation: u64,
+    monitored: bool,
+    since: Option<Duration>,
+    floor: Duration,
+) -> bool {
+    match every {
+        Some(every) => generation.is_multiple_of(every),
+        None => monitored && since.is_none_or(|t| t >= floor),
+    }
 }
 
 fn save_checkpoint(
@@ -472,4 +498,33 @@ fn resolved_config(cfg: &RunConfig, run_index: u32, seed: u64) -> Result<String,
         "# resolved configuration of run {run_index}\n# run_seed = {seed}\n# build = {}\n{body}",
         build_fingerprint()
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::checkpoint_due;
+    use std::time::Duration;
+
+    #[test]
+    fn checkpoints_follow_every_or_else_monitoring_points_a_floor_apart() {
+        let s = Duration::from_secs;
+        // `every` set: that many generations, monitoring or not.
+        assert!(checkpoint_due(Some(5), 10, false, Some(s(0)), s(10)));
+        assert!(!checkpoint_due(Some(5), 11, true, None, s(10)));
+        // Unset: only at monitoring points...
+        assert!(!checkpoint_due(None, 7, false, None, s(10)));
+        // ... the first one of the process at once ...
+        assert!(checkpoint_due(None, 7, true, None, s(10)));
+        // ... the next ones once the floor has passed.
+        assert!(!checkpoint_due(None, 8, true, Some(s(9)), s(10)));
+        assert!(checkpoint_due(None, 8, true, Some(s(10)), s(10)));
+        // A floor of 0: every monitoring point.
+        assert!(checkpoint_due(
+            None,
+            9,
+            true,
+            Some(Duration::ZERO),
+            Duration::ZERO
+        ));
+    }
 }
