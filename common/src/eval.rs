@@ -110,6 +110,21 @@ pub fn evaluate_prepared(
 
 /// At least one epoch, each prepared for `spec`'s steps (the first that
 /// is not reported by its index in `prepared`).
+/// `iter.collect::<Result<Vec<_>, _>>()` in one allocation of the
+/// iterator's length: a `collect` into a `Result` cannot know the length
+/// and grows the vector by doubling, and these run on every task of every
+/// generation, on both threads at once (each regrowth then waits on the
+/// allocator's lock as often as not).
+pub(crate) fn try_collect_exact<T, E>(
+    iter: impl ExactSizeIterator<Item = Result<T, E>>,
+) -> Result<Vec<T>, E> {
+    let mut out = Vec::with_capacity(iter.len());
+    for item in iter {
+        out.push(item?);
+    }
+    Ok(out)
+}
+
 fn check_epochs(spec: &ExperimentSpec, prepared: &[PreparedEpoch]) -> Result<(), EvalError> {
     if prepared.is_empty() {
         return Err(EvalError::NoEpochs);
@@ -144,14 +159,10 @@ fn evaluate_checked(
     if let Some(r) = evaluate_neat_batch(spec, exp.context(), lane_ctx, prepared, genomes, isa) {
         return r.map_err(|(index, source)| EvalError::Genome { index, source });
     }
-    let mut controllers = genomes
-        .iter()
-        .enumerate()
-        .map(|(index, g)| {
-            build_lanes(&spec.controller, exp.context(), lane_ctx, g, isa)
-                .map_err(|source| EvalError::Genome { index, source })
-        })
-        .collect::<Result<Vec<_>, _>>()?;
+    let mut controllers = try_collect_exact(genomes.iter().enumerate().map(|(index, g)| {
+        build_lanes(&spec.controller, exp.context(), lane_ctx, g, isa)
+            .map_err(|source| EvalError::Genome { index, source })
+    }))?;
     Ok(controllers
         .iter_mut()
         .map(|c| evaluate_lockstep(spec, prepared, c.as_mut()))

@@ -31,7 +31,8 @@ use crate::controller::mlp::MlpSpec;
 use crate::controller::neat::{NeatController, NeatSpec};
 use crate::controller::tanh::tanh;
 use crate::controller::{
-    build, dense_f32, ControllerContext, ControllerError, ControllerSpec, N_SENSORS, N_WHEELS,
+    build, dense_f32, f32_gene, ControllerContext, ControllerError, ControllerSpec, N_SENSORS,
+    N_WHEELS,
 };
 use crate::epoch::{EpochOutcome, PreparedEpoch};
 use crate::eval::GenomeEval;
@@ -667,18 +668,29 @@ impl EsnReadout {
                 expected,
             });
         }
-        let g = dense_f32(genome)?;
-        let direct = t.direct_links.then(|| {
-            let d = &g[N_WHEELS * n..];
-            let mut wd = [0.0f32; N_WHEELS * N_SENSORS];
-            wd.copy_from_slice(&d[..N_WHEELS * N_SENSORS]);
-            (wd, [d[N_WHEELS * N_SENSORS], d[N_WHEELS * N_SENSORS + 1]])
-        });
+        // Converted and checked gene by gene, in the genome's order (the
+        // first bad gene is the one named), straight into the padded rows:
+        // no intermediate vector, built for every genome of every task.
         let padded = EsnState::padded(n);
         let mut w_out = vec![0.0f32; N_WHEELS * padded];
         for (o, w) in w_out.chunks_exact_mut(padded).enumerate() {
-            w[..n].copy_from_slice(&g[o * n..(o + 1) * n]);
+            for (i, wi) in w[..n].iter_mut().enumerate() {
+                let index = o * n + i;
+                *wi = f32_gene(index, genome[index])?;
+            }
         }
+        let direct = if t.direct_links {
+            let base = N_WHEELS * n;
+            let gene = |k: usize| f32_gene(base + k, genome[base + k]);
+            let mut wd = [0.0f32; N_WHEELS * N_SENSORS];
+            for (k, w) in wd.iter_mut().enumerate() {
+                *w = gene(k)?;
+            }
+            let bias = [gene(N_WHEELS * N_SENSORS)?, gene(N_WHEELS * N_SENSORS + 1)?];
+            Some((wd, bias))
+        } else {
+            None
+        };
         Ok(Self { w_out, direct })
     }
 }
@@ -1102,17 +1114,14 @@ pub fn evaluate_esn_batch(
     if spec.epoch.steps == 0 || prepared.is_empty() {
         return None;
     }
-    let readouts = genomes
-        .iter()
-        .enumerate()
-        .map(|(i, g)| match g {
+    let readouts =
+        crate::eval::try_collect_exact(genomes.iter().enumerate().map(|(i, g)| match g {
             Genome::Dense(v) => EsnReadout::new(t, v).map_err(|e| (i, e)),
             other => {
                 let what = "the ESN's genome must be a dense vector";
                 Err(wrong_genome((i, other), spec, ctx, lane_ctx, isa, what))
             }
-        })
-        .collect::<Result<Vec<_>, _>>();
+        }));
     let readouts = match readouts {
         Ok(r) => r,
         Err(e) => return Some(Err(e)),
@@ -1790,19 +1799,13 @@ pub fn evaluate_neat_batch_with(
     if prepared.is_empty() {
         return None;
     }
-    let built = genomes
-        .iter()
-        .enumerate()
-        .map(|(i, g)| match g {
-            Genome::Neat(desc) => {
-                neat_lanes(&spec.controller, n, ctx, desc, isa).map_err(|e| (i, e))
-            }
-            other => {
-                let what = "a NEAT genome must be a network";
-                Err(wrong_genome((i, other), spec, ctx, lane_ctx, isa, what))
-            }
-        })
-        .collect::<Result<Vec<_>, _>>();
+    let built = crate::eval::try_collect_exact(genomes.iter().enumerate().map(|(i, g)| match g {
+        Genome::Neat(desc) => neat_lanes(&spec.controller, n, ctx, desc, isa).map_err(|e| (i, e)),
+        other => {
+            let what = "a NEAT genome must be a network";
+            Err(wrong_genome((i, other), spec, ctx, lane_ctx, isa, what))
+        }
+    }));
     let nets = match built {
         Ok(n) => n,
         Err(e) => return Some(Err(e)),
@@ -2227,27 +2230,41 @@ mod tests {
         let spec = exp.spec();
         let descs = epochs(spec, 3, "pooled-test", 0, 16);
         let prepared = PreparedEpoch::all(spec, &descs).unwrap();
-        let mut bad = vec![0.0; 200];
-        bad[7] = f64::NAN;
-        let gs = [
-            Genome::Dense(vec![0.0; 200]),
-            Genome::Dense(bad.clone()),
-            Genome::Dense(vec![0.0; 3]),
-        ];
-        let err = evaluate_esn_batch(
-            spec,
-            exp.context(),
-            exp.lane_context(),
-            &prepared,
-            &gs,
-            Isa::detect(),
-        )
-        .expect("an ESN experiment")
-        .unwrap_err();
-        let want = build(&spec.controller, exp.context(), &Genome::Dense(bad))
-            .err()
-            .unwrap();
-        assert_eq!(format!("{err:?}"), format!("{:?}", (1, want)));
+        // A gene in the first wheel's row, one in the second's (the rows
+        // are checked as they are filled), a second bad gene after the first.
+        for bad_genes in [
+            vec![(7, f64::NAN)],
+            vec![(150, 1e300)],
+            vec![(30, f64::NEG_INFINITY), (160, f64::NAN)],
+        ] {
+            let mut bad = vec![0.0; 200];
+            for &(i, v) in &bad_genes {
+                bad[i] = v;
+            }
+            let gs = [
+                Genome::Dense(vec![0.0; 200]),
+                Genome::Dense(bad.clone()),
+                Genome::Dense(vec![0.0; 3]),
+            ];
+            let err = evaluate_esn_batch(
+                spec,
+                exp.context(),
+                exp.lane_context(),
+                &prepared,
+                &gs,
+                Isa::detect(),
+            )
+            .expect("an ESN experiment")
+            .unwrap_err();
+            let want = build(&spec.controller, exp.context(), &Genome::Dense(bad))
+                .err()
+                .unwrap();
+            assert_eq!(format!("{err:?}"), format!("{:?}", (1, want)));
+            assert!(
+                format!("{err:?}").contains(&format!("index: {}", bad_genes[0].0)),
+                "{err:?}"
+            );
+        }
         let neat = Experiment::new(
             ExperimentSpec {
                 controller: ControllerSpec::Neat(NeatSpec::default()),
@@ -2261,7 +2278,7 @@ mod tests {
             neat.context(),
             neat.lane_context(),
             &prepared,
-            &gs,
+            &[Genome::Dense(vec![0.0; 200])],
             Isa::detect()
         )
         .is_none());

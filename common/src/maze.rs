@@ -397,13 +397,13 @@ impl WallGrid {
         }
         let listed = idx.len() + walls.len();
         let (mut axis_h, mut axis_v) = (Vec::with_capacity(listed), Vec::with_capacity(listed));
-        let mut axis: Vec<AxisRange> = cells
-            .iter()
-            .map(|&(s, e)| {
-                let list = idx[s as usize..e as usize].iter().map(|&i| usize::from(i));
-                split_axis(walls, boxes, list, &mut axis_h, &mut axis_v)
-            })
-            .collect();
+        // Each cell's entry and then every wall's: one allocation (a
+        // `collect` and a `push` would regrow it every time).
+        let mut axis: Vec<AxisRange> = Vec::with_capacity(n + 1);
+        axis.extend(cells.iter().map(|&(s, e)| {
+            let list = idx[s as usize..e as usize].iter().map(|&i| usize::from(i));
+            split_axis(walls, boxes, list, &mut axis_h, &mut axis_v)
+        }));
         axis.push(split_axis(
             walls,
             boxes,
@@ -418,13 +418,11 @@ impl WallGrid {
             .map(|k| k.div_ceil(BoxChunk::N))
             .sum();
         let mut chunks = Vec::with_capacity(n_chunks);
-        let mut chunk_ranges: Vec<(u32, u32)> = cells
-            .iter()
-            .map(|&(s, e)| {
-                let list = idx[s as usize..e as usize].iter().map(|&i| usize::from(i));
-                chunk_boxes(boxes, list, &mut chunks)
-            })
-            .collect();
+        let mut chunk_ranges: Vec<(u32, u32)> = Vec::with_capacity(n + 1);
+        chunk_ranges.extend(cells.iter().map(|&(s, e)| {
+            let list = idx[s as usize..e as usize].iter().map(|&i| usize::from(i));
+            chunk_boxes(boxes, list, &mut chunks)
+        }));
         chunk_ranges.push(chunk_boxes(boxes, 0..boxes.len(), &mut chunks));
         Self {
             x0,

@@ -191,14 +191,22 @@ pub(crate) fn dense_f32(genome: &[f64]) -> Result<Vec<f32>, ControllerError> {
     // know the length and grows the vector by doubling).
     let mut out = Vec::with_capacity(genome.len());
     for (index, &value) in genome.iter().enumerate() {
-        if !value.is_finite() {
-            return Err(ControllerError::NonFinite { index, value });
-        } else if value.abs() > f32::MAX as f64 {
-            return Err(ControllerError::OutOfRange { index, value });
-        }
-        out.push(value as f32);
+        out.push(f32_gene(index, value)?);
     }
     Ok(out)
+}
+
+/// Gene `index` of a dense genome as `f32`, refused by name when it is not
+/// finite or does not fit (what [`dense_f32`] checks of each gene).
+#[inline]
+pub(crate) fn f32_gene(index: usize, value: f64) -> Result<f32, ControllerError> {
+    if !value.is_finite() {
+        Err(ControllerError::NonFinite { index, value })
+    } else if value.abs() > f32::MAX as f64 {
+        Err(ControllerError::OutOfRange { index, value })
+    } else {
+        Ok(value as f32)
+    }
 }
 
 /// Build a ready controller from (spec, context, genome), validating the
