@@ -123,14 +123,39 @@ impl PreparedEpoch {
         })
     }
 
+    /// Make this epoch [`Self::new`]`(spec, desc, index)` in place, in the
+    /// memory of the epoch it replaces (its maze's vectors and grid, its
+    /// noise table): the epochs of one generation become the next one's
+    /// without allocating. On an invalid `desc` it is left unchanged.
+    pub fn rebuild(
+        &mut self,
+        spec: &ExperimentSpec,
+        desc: &EpochDesc,
+        index: usize,
+    ) -> Result<(), EpochError> {
+        desc.validate(index)?;
+        self.desc = *desc;
+        let east_closed = Maze::closed_east(&spec.maze);
+        self.maze
+            .rebuild(&spec.maze, desc.d, desc.d_prime, east_closed);
+        self.maze.build_grid(Self::grid_margin(spec));
+        self.noise.redraw(spec, desc.seed);
+        Ok(())
+    }
+
     /// The maze of `desc` (valid) with its wall grid, as [`Self::new`]
     /// builds it.
     pub fn maze(spec: &ExperimentSpec, desc: &EpochDesc) -> Maze {
         let mut maze = Maze::new(&spec.maze, desc.d, desc.d_prime);
-        // Cover the sensors' reach and a step at twice v_max.
-        let r = &spec.robot;
-        maze.build_grid(r.radius + spec.sensors.range.max(2.0 * r.v_max * r.dt));
+        maze.build_grid(Self::grid_margin(spec));
         maze
+    }
+
+    /// The wall grid's margin: the sensors' reach and a step at twice
+    /// `v_max`.
+    fn grid_margin(spec: &ExperimentSpec) -> f64 {
+        let r = &spec.robot;
+        r.radius + spec.sensors.range.max(2.0 * r.v_max * r.dt)
     }
 
     /// Check that this epoch was prepared for `spec`'s number of steps.

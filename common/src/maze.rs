@@ -88,8 +88,12 @@ impl Maze {
     /// closed when `spec.kind` is [`MazeKind::Fixed`]. `spec` must be valid
     /// and `d`, `d'` finite and positive (see [`crate::epoch::EpochDesc`]).
     pub fn new(spec: &MazeSpec, d: f64, d_prime: f64) -> Self {
-        let east_closed = spec.kind == MazeKind::Fixed;
-        Self::with_east_end(spec, d, d_prime, east_closed)
+        Self::with_east_end(spec, d, d_prime, Self::closed_east(spec))
+    }
+
+    /// Whether [`Self::new`] closes the east end: for a fixed-maze spec.
+    pub fn closed_east(spec: &MazeSpec) -> bool {
+        spec.kind == MazeKind::Fixed
     }
 
     /// The fixed maze of SPEC §1: `d = fixed_d`, `d' = fixed_d_prime`, east
@@ -100,16 +104,50 @@ impl Maze {
 
     /// Geometry with an explicit east end.
     pub fn with_east_end(spec: &MazeSpec, d: f64, d_prime: f64, east_closed: bool) -> Self {
+        let empty = Rect {
+            x0: 0.0,
+            x1: 0.0,
+            y0: 0.0,
+            y1: 0.0,
+        };
+        let mut maze = Self {
+            d,
+            d_prime,
+            unit: 0.0,
+            width: 0.0,
+            branch_length: 0.0,
+            branch_x: Vec::new(),
+            target_index: 0,
+            x_end: 0.0,
+            east_closed,
+            walls: Vec::new(),
+            wall_boxes: Vec::new(),
+            grid: WallGrid::default(),
+            target: [0.0; 2],
+            entry: [0.0; 2],
+            target_region: empty,
+        };
+        maze.rebuild(spec, d, d_prime, east_closed);
+        maze
+    }
+
+    /// Make this maze [`Self::with_east_end`]`(spec, d, d_prime,
+    /// east_closed)` in place, reusing its vectors (an epoch's maze is
+    /// rebuilt at every generation), without a wall grid (see
+    /// [`Self::build_grid`]).
+    pub fn rebuild(&mut self, spec: &MazeSpec, d: f64, d_prime: f64, east_closed: bool) {
         let u = spec.unit;
         let w = spec.width * u;
         let l = spec.branch_length * u;
         let n = spec.branches;
-        let branch_x: Vec<f64> = (0..n)
-            .map(|i| (d + i as f64 * (spec.width + d_prime)) * u)
-            .collect();
+        let mut branch_x = std::mem::take(&mut self.branch_x);
+        branch_x.clear();
+        branch_x.extend((0..n).map(|i| (d + i as f64 * (spec.width + d_prime)) * u));
         let x_end = branch_x[n - 1] + w + spec.tail * u;
 
-        let mut walls = Vec::with_capacity(4 * n + 4);
+        let mut walls = std::mem::take(&mut self.walls);
+        walls.clear();
+        walls.reserve(4 * n + 4);
         // West wall, north wall.
         walls.push(Segment::new([0.0, 0.0], [0.0, w]));
         walls.push(Segment::new([0.0, w], [x_end, w]));
@@ -132,18 +170,19 @@ impl Maze {
             walls.push(Segment::new([x_end, 0.0], [x_end, w]));
         }
 
-        let wall_boxes = walls
-            .iter()
-            .map(|s| Rect {
-                x0: s.a[0].min(s.b[0]),
-                x1: s.a[0].max(s.b[0]),
-                y0: s.a[1].min(s.b[1]),
-                y1: s.a[1].max(s.b[1]),
-            })
-            .collect();
+        let mut wall_boxes = std::mem::take(&mut self.wall_boxes);
+        wall_boxes.clear();
+        wall_boxes.extend(walls.iter().map(|s| Rect {
+            x0: s.a[0].min(s.b[0]),
+            x1: s.a[0].max(s.b[0]),
+            y0: s.a[1].min(s.b[1]),
+            y1: s.a[1].max(s.b[1]),
+        }));
         let target_index = spec.target_branch - 1;
         let bt = branch_x[target_index];
-        Self {
+        let mut grid = std::mem::take(&mut self.grid);
+        grid.clear();
+        *self = Self {
             d,
             d_prime,
             unit: u,
@@ -155,7 +194,7 @@ impl Maze {
             east_closed,
             walls,
             wall_boxes,
-            grid: WallGrid::default(),
+            grid,
             target: [bt + 0.5 * w, -l + 0.5 * w],
             entry: [bt + 0.5 * w, 0.5 * w],
             target_region: Rect {
@@ -164,7 +203,7 @@ impl Maze {
                 y0: -l,
                 y1: -0.5 * l,
             },
-        }
+        };
     }
 
     /// The robot's nominal start `(w/2, w/2)`, m.
@@ -208,7 +247,7 @@ impl Maze {
     /// walls within `margin` m of it (choose `margin` to cover the sensors'
     /// reach and a step's sweep; larger queries fall back to a full scan).
     pub fn build_grid(&mut self, margin: f64) {
-        self.grid = WallGrid::new(
+        self.grid.rebuild(
             &self.walls,
             &self.wall_boxes,
             -margin,
@@ -375,15 +414,43 @@ fn chunk_boxes(
 }
 
 impl WallGrid {
-    fn new(walls: &[Segment], boxes: &[Rect], x0: f64, x1: f64, cell: f64, margin: f64) -> Self {
+    /// No grid (every query scans all walls), keeping the vectors' memory.
+    fn clear(&mut self) {
+        self.x0 = 0.0;
+        self.cell = 0.0;
+        self.inv_cell = 0.0;
+        self.margin = 0.0;
+        self.cells.clear();
+        self.chunk_ranges.clear();
+        self.idx.clear();
+        self.axis.clear();
+        self.axis_h.clear();
+        self.axis_v.clear();
+        self.chunks.clear();
+    }
+
+    /// The grid of `walls` over `[x0, x1]` in cells of `cell` m, in place,
+    /// in the memory of the grid it replaces (an epoch's maze builds its
+    /// grid when it is prepared, once per epoch and generation); each
+    /// vector is reserved once, to its final length.
+    fn rebuild(
+        &mut self,
+        walls: &[Segment],
+        boxes: &[Rect],
+        x0: f64,
+        x1: f64,
+        cell: f64,
+        margin: f64,
+    ) {
+        self.clear();
         if !(cell > 0.0 && margin >= 0.0 && x1 > x0) || boxes.len() > u16::MAX as usize {
-            return Self::default();
+            return;
         }
         let n = (((x1 - x0) / cell).ceil() as usize).clamp(1, 1 << 20);
-        let mut cells = Vec::with_capacity(n);
-        // Every vector below allocated once: an epoch's maze builds its grid
-        // when it is prepared, once per epoch and generation.
-        let mut idx = Vec::with_capacity(n.saturating_mul(boxes.len()).min(1 << 16));
+        let mut cells = std::mem::take(&mut self.cells);
+        cells.reserve(n);
+        let mut idx = std::mem::take(&mut self.idx);
+        idx.reserve(n.saturating_mul(boxes.len()).min(1 << 16));
         for c in 0..n {
             let cx0 = x0 + c as f64 * cell - margin;
             let cx1 = x0 + (c + 1) as f64 * cell + margin;
@@ -396,10 +463,16 @@ impl WallGrid {
             cells.push((start, idx.len() as u32));
         }
         let listed = idx.len() + walls.len();
-        let (mut axis_h, mut axis_v) = (Vec::with_capacity(listed), Vec::with_capacity(listed));
+        let (mut axis_h, mut axis_v) = (
+            std::mem::take(&mut self.axis_h),
+            std::mem::take(&mut self.axis_v),
+        );
+        axis_h.reserve(listed);
+        axis_v.reserve(listed);
         // Each cell's entry and then every wall's: one allocation (a
         // `collect` and a `push` would regrow it every time).
-        let mut axis: Vec<AxisRange> = Vec::with_capacity(n + 1);
+        let mut axis = std::mem::take(&mut self.axis);
+        axis.reserve(n + 1);
         axis.extend(cells.iter().map(|&(s, e)| {
             let list = idx[s as usize..e as usize].iter().map(|&i| usize::from(i));
             split_axis(walls, boxes, list, &mut axis_h, &mut axis_v)
@@ -417,14 +490,16 @@ impl WallGrid {
             .chain([boxes.len()])
             .map(|k| k.div_ceil(BoxChunk::N))
             .sum();
-        let mut chunks = Vec::with_capacity(n_chunks);
-        let mut chunk_ranges: Vec<(u32, u32)> = Vec::with_capacity(n + 1);
+        let mut chunks = std::mem::take(&mut self.chunks);
+        chunks.reserve(n_chunks);
+        let mut chunk_ranges = std::mem::take(&mut self.chunk_ranges);
+        chunk_ranges.reserve(n + 1);
         chunk_ranges.extend(cells.iter().map(|&(s, e)| {
             let list = idx[s as usize..e as usize].iter().map(|&i| usize::from(i));
             chunk_boxes(boxes, list, &mut chunks)
         }));
         chunk_ranges.push(chunk_boxes(boxes, 0..boxes.len(), &mut chunks));
-        Self {
+        *self = Self {
             x0,
             cell,
             inv_cell: 1.0 / cell,
@@ -436,7 +511,7 @@ impl WallGrid {
             axis_v,
             chunk_ranges,
             chunks,
-        }
+        };
     }
 
     /// Cell `c`'s wall boxes in chunks (`c == cells.len()`: every wall's).
@@ -508,6 +583,26 @@ impl Iterator for Candidates<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_maze_rebuilt_in_place_equals_a_new_one_grid_and_all() {
+        let spec = MazeSpec::default();
+        let margin = 0.08;
+        let mut m = Maze::with_east_end(&spec, 3.0, 2.0, false);
+        m.build_grid(margin);
+        for (d, dp, closed) in [(1.5, 4.0, true), (5.0, 1.0, false), (3.0, 2.0, false)] {
+            let mut want = Maze::with_east_end(&spec, d, dp, closed);
+            m.rebuild(&spec, d, dp, closed);
+            assert_eq!(m, want, "rebuilt without a grid, as new");
+            want.build_grid(margin);
+            m.build_grid(margin);
+            assert_eq!(m, want, "d = {d}, d' = {dp}, closed = {closed}");
+        }
+        // A grid that cannot be built leaves none, in place as new.
+        m.build_grid(-1.0);
+        let fresh = Maze::with_east_end(&spec, 3.0, 2.0, false);
+        assert_eq!(m.grid, fresh.grid);
+    }
 
     #[test]
     fn grid_candidates_cover_every_wall_in_range() {

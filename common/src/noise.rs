@@ -39,6 +39,19 @@ impl EpochNoise {
     /// Draw the table of an epoch with noise seed `seed` (see the module doc
     /// for the order). `spec` must be valid.
     pub fn new(spec: &ExperimentSpec, seed: u64) -> Self {
+        let mut noise = Self {
+            start: [0.0; 3],
+            motor: Vec::new(),
+            sensor: Vec::new(),
+        };
+        noise.redraw(spec, seed);
+        noise
+    }
+
+    /// Make this table [`Self::new`]`(spec, seed)` in place, in the memory
+    /// of the table it replaces (an epoch's table is drawn again at every
+    /// generation).
+    pub fn redraw(&mut self, spec: &ExperimentSpec, seed: u64) {
         let steps = spec.epoch.steps as usize;
         let mut rng = rng_from_seed(seed);
         let j = spec.robot.start_jitter * spec.maze.unit;
@@ -50,8 +63,11 @@ impl EpochNoise {
         ];
         let sm = spec.robot.motor_noise;
         let ss = spec.sensors.noise;
-        let mut motor = Vec::with_capacity(steps);
-        let mut sensor = Vec::with_capacity(steps);
+        let (motor, sensor) = (&mut self.motor, &mut self.sensor);
+        motor.clear();
+        sensor.clear();
+        motor.reserve(steps);
+        sensor.reserve(steps);
         for _ in 0..steps {
             let l = standard_normal(&mut rng);
             let r = standard_normal(&mut rng);
@@ -62,17 +78,24 @@ impl EpochNoise {
             }
             sensor.push(s);
         }
-        Self {
-            start,
-            motor,
-            sensor,
-        }
+        self.start = start;
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_table_redrawn_in_place_equals_a_new_one() {
+        let mut spec = ExperimentSpec::default();
+        let mut t = EpochNoise::new(&spec, 7);
+        t.redraw(&spec, 8);
+        assert_eq!(t, EpochNoise::new(&spec, 8));
+        spec.epoch.steps = 50;
+        t.redraw(&spec, 9);
+        assert_eq!(t, EpochNoise::new(&spec, 9), "a shorter epoch");
+    }
 
     #[test]
     fn same_seed_same_table_and_seeds_differ() {

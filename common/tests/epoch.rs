@@ -480,3 +480,24 @@ fn parallel_split_shapes() {
         }
     }
 }
+
+#[test]
+fn an_epoch_rebuilt_in_place_equals_a_new_one_and_a_bad_one_is_refused_unchanged() {
+    for kind in [MazeKind::Stochastic, MazeKind::Fixed] {
+        let mut spec = ExperimentSpec::default();
+        spec.maze.kind = kind;
+        let a = epochs(&spec, 4, TAG_TRAIN, 0, 3);
+        let b = epochs(&spec, 4, TAG_TRAIN, 1, 3);
+        let mut held = PreparedEpoch::all(&spec, &a).unwrap();
+        for (i, (p, d)) in held.iter_mut().zip(&b).enumerate() {
+            p.rebuild(&spec, d, i).unwrap();
+            assert_eq!(*p, PreparedEpoch::new(&spec, d, i).unwrap(), "{kind:?}");
+        }
+        let before = held[0].clone();
+        let mut bad = b[2];
+        bad.d_prime = -1.0;
+        let err = held[0].rebuild(&spec, &bad, 5).unwrap_err();
+        assert_eq!(Some(err), PreparedEpoch::new(&spec, &bad, 5).err());
+        assert_eq!(held[0], before, "left as it was");
+    }
+}

@@ -21,6 +21,9 @@ pub struct LocalPool {
     ahead: Option<Ahead>,
     /// Jobs that found their epochs prepared ahead.
     used_ahead: u64,
+    /// The last job's prepared epochs, whose memory the next preparation
+    /// rebuilds its epochs in.
+    spare: Vec<PreparedEpoch>,
 }
 
 /// Epochs prepared on the pool while the optimiser runs (a job's
@@ -53,6 +56,7 @@ impl LocalPool {
             busy: Duration::ZERO,
             ahead: None,
             used_ahead: 0,
+            spare: Vec::new(),
         })
     }
 
@@ -86,9 +90,10 @@ impl LocalPool {
         };
         let (tx, done) = mpsc::channel();
         let (exp, epochs) = (job.experiment.clone(), next.clone());
+        let spare = std::mem::take(&mut self.spare);
         self.pool.spawn(move || {
             // The receiver is gone only if the pool was dropped.
-            let _ = tx.send(prepare_in_pool(&exp, &epochs));
+            let _ = tx.send(prepare_in_pool(&exp, &epochs, spare));
         });
         self.ahead = Some(Ahead {
             experiment: job.experiment.clone(),
@@ -150,22 +155,34 @@ fn spin_then_recv<T>(done: &mpsc::Receiver<T>) -> Option<T> {
 /// Prepare `epochs` on the current rayon pool, in parallel (each is a
 /// function of its description alone, so this changes nothing but the
 /// time; an invalid epoch is reported as [`common::PreparedEpoch::all`]
-/// would, the first one).
+/// would, the first one), rebuilding the epochs of `spare` in place
+/// ([`PreparedEpoch::rebuild`], equal to a new one) as far as they go.
 fn prepare_in_pool(
     exp: &Experiment,
     epochs: &[EpochDesc],
+    spare: Vec<PreparedEpoch>,
 ) -> Result<Vec<PreparedEpoch>, EvalError> {
     if epochs.is_empty() {
         return Err(common::EvalError::NoEpochs.into());
     }
-    let each: Vec<_> = epochs
-        .par_iter()
+    let mut slots: Vec<Option<PreparedEpoch>> = spare.into_iter().map(Some).collect();
+    slots.resize_with(epochs.len(), || None);
+    let each: Vec<Result<(), _>> = slots
+        .par_iter_mut()
+        .zip(epochs)
         .enumerate()
-        .map(|(i, d)| PreparedEpoch::new(exp.spec(), d, i))
+        .map(|(i, (slot, d))| match slot {
+            Some(p) => p.rebuild(exp.spec(), d, i),
+            None => PreparedEpoch::new(exp.spec(), d, i).map(|p| *slot = Some(p)),
+        })
         .collect();
-    each.into_iter()
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| common::EvalError::from(e).into())
+    if let Some(Err(e)) = each.into_iter().find(Result::is_err) {
+        return Err(common::EvalError::from(e).into());
+    }
+    Ok(slots
+        .into_iter()
+        .map(|p| p.expect("every slot filled"))
+        .collect())
 }
 
 impl Evaluator for LocalPool {
@@ -189,14 +206,19 @@ impl Evaluator for LocalPool {
                 self.used_ahead += 1;
                 p
             }
-            None => self
-                .pool
-                .install(|| prepare_in_pool(&job.experiment, &job.epochs)),
+            None => {
+                let spare = std::mem::take(&mut self.spare);
+                self.pool
+                    .install(|| prepare_in_pool(&job.experiment, &job.epochs, spare))
+            }
         };
         let out = prepared.and_then(|p| {
-            self.pool
+            let out = self
+                .pool
                 .install(|| evaluate_prepared_parallel(&job.experiment, &p, &job.genomes))
-                .map_err(EvalError::from)
+                .map_err(EvalError::from);
+            self.spare = p;
+            out
         });
         if out.is_ok() {
             self.prepare_ahead(job);
