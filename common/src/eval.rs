@@ -184,7 +184,23 @@ pub fn evaluate_prepared_parallel(
     prepared: &[PreparedEpoch],
     genomes: &[Genome],
 ) -> Result<Vec<GenomeEval>, EvalError> {
+    evaluate_prepared_parallel_then(exp, prepared, genomes, &|| {})
+}
+
+/// [`evaluate_prepared_parallel`], calling `early` once a thread of the
+/// pool other than the caller's has no task left to take while others
+/// still run (a job spawned there runs next on that thread, instead of it
+/// going to sleep until the caller is back): at most once per call, never
+/// on the caller's thread, and not at all when the caller's thread is the
+/// first to run out. It changes no result.
+pub fn evaluate_prepared_parallel_then(
+    exp: &Experiment,
+    prepared: &[PreparedEpoch],
+    genomes: &[Genome],
+    early: &(dyn Fn() + Sync),
+) -> Result<Vec<GenomeEval>, EvalError> {
     use rayon::prelude::*;
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
     let threads = rayon::current_num_threads();
     let spec = exp.spec();
     // Checked once, with their own indices (a task sees a block of them).
@@ -201,18 +217,36 @@ pub fn evaluate_prepared_parallel(
         let es = e * e_block..((e + 1) * e_block).min(prepared.len());
         (gs, es)
     };
+    let caller = rayon::current_thread_index();
+    let (started, finished, called) = (
+        AtomicUsize::new(0),
+        AtomicUsize::new(0),
+        AtomicBool::new(false),
+    );
     let per_task: Vec<Result<Vec<GenomeEval>, EvalError>> = tasks
         .par_iter()
         .with_max_len(1)
         .map(|&(g, e)| {
+            started.fetch_add(1, Ordering::SeqCst);
             let (gs, es) = block(g, e);
-            evaluate_checked(exp, &prepared[es], &genomes[gs]).map_err(|err| match err {
+            let r = evaluate_checked(exp, &prepared[es], &genomes[gs]).map_err(|err| match err {
                 EvalError::Genome { index, source } => EvalError::Genome {
                     index: g * g_block + index,
                     source,
                 },
                 other => other,
-            })
+            });
+            // Every task started and another still running: this thread
+            // takes no more of this evaluation.
+            let done = finished.fetch_add(1, Ordering::SeqCst) + 1;
+            if started.load(Ordering::SeqCst) == tasks.len()
+                && done < tasks.len()
+                && rayon::current_thread_index() != caller
+                && !called.swap(true, Ordering::SeqCst)
+            {
+                early();
+            }
+            r
         })
         .collect();
     let mut out: Vec<GenomeEval> = genomes

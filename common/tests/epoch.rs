@@ -501,3 +501,49 @@ fn an_epoch_rebuilt_in_place_equals_a_new_one_and_a_bad_one_is_refused_unchanged
         assert_eq!(held[0], before, "left as it was");
     }
 }
+
+#[test]
+fn the_early_hook_runs_at_most_once_never_on_the_callers_thread_and_changes_nothing() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::Mutex;
+    let exp = Experiment::new(ExperimentSpec::default(), 3).unwrap();
+    let n = exp.spec().controller.genome_len().unwrap();
+    let genomes: Vec<Genome> = (0..6).map(|i| random_dense(n, 60 + i, 1.0)).collect();
+    // Whether another thread or the caller's runs out first varies (about
+    // one call in four or five on two threads): over 80 calls it did.
+    let mut fired_elsewhere = 0;
+    for threads in [1, 2, 3] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let mut fired = 0;
+        for generation in 0..40 {
+            let eps = epochs(exp.spec(), 5, TAG_TRAIN, generation, 16);
+            let prepared = PreparedEpoch::all(exp.spec(), &eps).unwrap();
+            let serial = common::eval::evaluate_prepared(&exp, &prepared, &genomes).unwrap();
+            let calls = AtomicUsize::new(0);
+            let on = Mutex::new(Vec::new());
+            let (caller, par) = pool.install(|| {
+                let hook = || {
+                    calls.fetch_add(1, Ordering::SeqCst);
+                    on.lock().unwrap().push(rayon::current_thread_index());
+                };
+                let par =
+                    common::eval::evaluate_prepared_parallel_then(&exp, &prepared, &genomes, &hook);
+                (rayon::current_thread_index(), par.unwrap())
+            });
+            let calls = calls.load(Ordering::SeqCst);
+            assert!(calls <= 1, "{calls} calls");
+            assert!(on.lock().unwrap().iter().all(|t| *t != caller));
+            assert!(par.iter().zip(&serial).all(|(a, b)| same_bits(a, b)));
+            fired += calls;
+        }
+        if threads == 1 {
+            assert_eq!(fired, 0, "a single thread is the caller's");
+        } else {
+            fired_elsewhere += fired;
+        }
+    }
+    assert!(fired_elsewhere > 0, "the hook never ran");
+}

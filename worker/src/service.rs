@@ -107,16 +107,27 @@ fn handle(inner: &Arc<Inner>, req: wire::EvaluateRequest) -> Result<Vec<GenomeEv
             .prepared
             .get_or_prepare(req.experiment.hash(), &exp, &req.epochs)
     };
-    let evals =
-        prepared.and_then(|p| common::eval::evaluate_prepared_parallel(&exp, &p, &req.genomes));
-    let alone = inner.in_flight.load(Ordering::SeqCst) == 1;
-    if evals.is_ok() && alone && !req.next_epochs.is_empty() {
-        let (ahead, hash, next) = (inner.clone(), req.experiment.hash(), req.next_epochs);
-        inner.pool.spawn(move || {
-            if ahead.prepared.prefetch(hash, &exp, &next) {
-                tracing::trace!("prepared the next epochs ahead");
-            }
-        });
+    let hash = req.experiment.hash();
+    let next = Arc::new(req.next_epochs);
+    // The next epochs are prepared as soon as a pool thread has nothing
+    // left of this batch (see `evaluate_prepared_parallel_then`), or else
+    // once it is evaluated; whichever comes second finds them held.
+    let prefetch = || {
+        let alone = inner.in_flight.load(Ordering::SeqCst) == 1;
+        if alone && !next.is_empty() {
+            let (ahead, exp, next) = (inner.clone(), exp.clone(), next.clone());
+            inner.pool.spawn(move || {
+                if ahead.prepared.prefetch(hash, &exp, &next) {
+                    tracing::trace!("prepared the next epochs ahead");
+                }
+            });
+        }
+    };
+    let evals = prepared.and_then(|p| {
+        common::eval::evaluate_prepared_parallel_then(&exp, &p, &req.genomes, &prefetch)
+    });
+    if evals.is_ok() {
+        prefetch();
     }
     evals.map_err(|e| {
         let field = match &e {

@@ -1,9 +1,9 @@
 //! The in-process evaluator: a rayon pool over the genomes.
 
-use std::sync::{mpsc, Arc};
+use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use common::eval::evaluate_prepared_parallel;
+use common::eval::evaluate_prepared_parallel_then;
 use common::{EpochDesc, Experiment, GenomeEval, PreparedEpoch};
 use rayon::prelude::*;
 
@@ -21,9 +21,36 @@ pub struct LocalPool {
     ahead: Option<Ahead>,
     /// Jobs that found their epochs prepared ahead.
     used_ahead: u64,
-    /// The last job's prepared epochs, whose memory the next preparation
-    /// rebuilds its epochs in.
-    spare: Vec<PreparedEpoch>,
+    /// Sets of prepared epochs no job uses any more (at most two: the one
+    /// a job evaluates and the next one's, prepared meanwhile, take turns),
+    /// whose memory a preparation rebuilds its epochs in.
+    spares: Vec<Vec<PreparedEpoch>>,
+}
+
+/// A job's `next_epochs`, to be prepared once: as soon as a pool thread
+/// runs out of the job's evaluation (see
+/// [`common::eval::evaluate_prepared_parallel_then`]) or else when the job
+/// is done.
+type PendingAhead = Mutex<
+    Option<(
+        AheadResult,
+        Arc<Experiment>,
+        Arc<[EpochDesc]>,
+        Vec<PreparedEpoch>,
+    )>,
+>;
+
+type AheadResult = mpsc::Sender<Result<Vec<PreparedEpoch>, EvalError>>;
+
+/// Start `pending`'s preparation on `pool`, unless it was started already.
+fn start_ahead(pool: &rayon::ThreadPool, pending: &PendingAhead) {
+    let taken = pending.lock().unwrap_or_else(|p| p.into_inner()).take();
+    if let Some((tx, exp, epochs, spare)) = taken {
+        pool.spawn(move || {
+            // The receiver is gone only if the pool was dropped.
+            let _ = tx.send(prepare_in_pool(&exp, &epochs, spare));
+        });
+    }
 }
 
 /// Epochs prepared on the pool while the optimiser runs (a job's
@@ -56,7 +83,7 @@ impl LocalPool {
             busy: Duration::ZERO,
             ahead: None,
             used_ahead: 0,
-            spare: Vec::new(),
+            spares: Vec::new(),
         })
     }
 
@@ -81,25 +108,33 @@ impl LocalPool {
         self.used_ahead
     }
 
-    /// Start preparing `job.next_epochs` on the pool, whose threads are
-    /// idle while the optimiser runs on the caller's; the next job uses
-    /// them if it has those epochs, and otherwise prepares its own.
-    fn prepare_ahead(&mut self, job: &EvalJob) {
-        let Some(next) = &job.next_epochs else {
-            return;
-        };
+    /// The preparation of `job.next_epochs`, to run on the pool's threads
+    /// while the optimiser runs on the caller's ([`start_ahead`]), and
+    /// where the next job finds it; the next job uses them if it has those
+    /// epochs, and otherwise prepares its own.
+    fn pending_ahead(&mut self, job: &EvalJob) -> Option<(PendingAhead, Ahead)> {
+        let next = job.next_epochs.as_ref()?;
         let (tx, done) = mpsc::channel();
-        let (exp, epochs) = (job.experiment.clone(), next.clone());
-        let spare = std::mem::take(&mut self.spare);
-        self.pool.spawn(move || {
-            // The receiver is gone only if the pool was dropped.
-            let _ = tx.send(prepare_in_pool(&exp, &epochs, spare));
-        });
-        self.ahead = Some(Ahead {
+        let spare = self.take_spare();
+        let pending = Mutex::new(Some((tx, job.experiment.clone(), next.clone(), spare)));
+        let ahead = Ahead {
             experiment: job.experiment.clone(),
             epochs: next.clone(),
             done,
-        });
+        };
+        Some((pending, ahead))
+    }
+
+    /// A set of epochs to rebuild in place (empty when none is spare).
+    fn take_spare(&mut self) -> Vec<PreparedEpoch> {
+        self.spares.pop().unwrap_or_default()
+    }
+
+    /// Keep `set` for a later preparation to rebuild (two at most).
+    fn keep_spare(&mut self, set: Vec<PreparedEpoch>) {
+        if self.spares.len() < 2 {
+            self.spares.push(set);
+        }
     }
 
     /// The epochs being prepared ahead, once they are. From outside the
@@ -207,22 +242,38 @@ impl Evaluator for LocalPool {
                 p
             }
             None => {
-                let spare = std::mem::take(&mut self.spare);
+                let spare = self.take_spare();
                 self.pool
                     .install(|| prepare_in_pool(&job.experiment, &job.epochs, spare))
             }
         };
         let out = prepared.and_then(|p| {
+            // The next job's epochs start as soon as a thread has nothing
+            // left of this one (rather than sleep until the caller is
+            // back), or else once it is done.
+            let (pending, ahead) = self.pending_ahead(job).unzip();
+            let pool = Arc::clone(&self.pool);
+            let early = || {
+                if let Some(pending) = &pending {
+                    start_ahead(&pool, pending);
+                }
+            };
             let out = self
                 .pool
-                .install(|| evaluate_prepared_parallel(&job.experiment, &p, &job.genomes))
+                .install(|| {
+                    evaluate_prepared_parallel_then(&job.experiment, &p, &job.genomes, &early)
+                })
                 .map_err(EvalError::from);
-            self.spare = p;
+            self.keep_spare(p);
+            if let (Some(pending), Some(ahead)) = (pending, ahead) {
+                let started = pending.lock().unwrap_or_else(|p| p.into_inner()).is_none();
+                if out.is_ok() || started {
+                    start_ahead(&self.pool, &pending);
+                    self.ahead = Some(ahead);
+                }
+            }
             out
         });
-        if out.is_ok() {
-            self.prepare_ahead(job);
-        }
         let out = out?;
         self.busy += start.elapsed();
         self.stats.batches += 1;
