@@ -268,10 +268,30 @@ impl RunConfig {
     /// included, under a comment saying how to use it: what `master
     /// presets NAME` prints. Reading it back gives `self` again.
     pub fn template(&self) -> Result<String, ConfigError> {
-        let body = toml::to_string(self).map_err(|e| ConfigError::Template {
+        let mut body = toml::to_string(self).map_err(|e| ConfigError::Template {
             name: self.name.clone(),
             message: e.to_string(),
         })?;
+        // The optional run settings, unset, as comments at the end of `[run]`.
+        let r = &self.run;
+        let mut optional = String::new();
+        if r.checkpoint_seconds.is_none() {
+            optional.push_str(&format!(
+                "# checkpoint_seconds = {DEFAULT_CHECKPOINT_SECONDS:?}  # unset: {DEFAULT_CHECKPOINT_SECONDS} s at least between checkpoints at monitoring points (0: at every one)\n"
+            ));
+        }
+        if r.checkpoint_every.is_none() {
+            optional.push_str(
+                "# checkpoint_every = 50  # unset: as checkpoint_seconds says; set: every this many generations\n",
+            );
+        }
+        let line = format!("final_test_epochs = {}\n", r.final_test_epochs);
+        if let Some(at) = body
+            .find("[run]\n")
+            .and_then(|run| body[run..].find(&line).map(|i| run + i + line.len()))
+        {
+            body.insert_str(at, &optional);
+        }
         Ok(format!(
             "# {}: {}\n# Every field, defaults included. Edit, rename (`name` names the\n\
              # results folder) and run with `master run --config FILE`.\n{body}",

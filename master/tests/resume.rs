@@ -184,6 +184,9 @@ fn presets_name_prints_a_template_that_reads_back_and_unknown_names_are_refused(
     let cfg = master::config::RunConfig::from_toml_str(&out, "printed").unwrap();
     assert_eq!(cfg, master::config::RunConfig::preset("neat-fd").unwrap());
     assert!(out.contains("[experiment.sensors]"), "{out}");
+    // The optional run settings are there, as comments.
+    assert!(out.contains("\n# checkpoint_seconds = 10.0"), "{out}");
+    assert!(out.contains("\n# checkpoint_every = "), "{out}");
 
     let bad = run_refused(&["presets", "nope"]);
     let err = String::from_utf8_lossy(&bad.stderr);
