@@ -175,11 +175,27 @@ impl PreparedEpoch {
 
     /// Prepare a slice of epochs.
     pub fn all(spec: &ExperimentSpec, descs: &[EpochDesc]) -> Result<Vec<Self>, EpochError> {
-        let mut out = Vec::with_capacity(descs.len());
-        for (i, d) in descs.iter().enumerate() {
-            out.push(Self::new(spec, d, i)?);
+        Self::all_in(spec, descs, Vec::new())
+    }
+
+    /// [`Self::all`], rebuilding the epochs of `spare` in place
+    /// ([`Self::rebuild`]) as far as they go: equal to it, in the memory of
+    /// a set no longer used.
+    pub fn all_in(
+        spec: &ExperimentSpec,
+        descs: &[EpochDesc],
+        mut spare: Vec<Self>,
+    ) -> Result<Vec<Self>, EpochError> {
+        spare.truncate(descs.len());
+        for (i, (p, d)) in spare.iter_mut().zip(descs).enumerate() {
+            p.rebuild(spec, d, i)?;
         }
-        Ok(out)
+        let reused = spare.len();
+        spare.reserve(descs.len() - reused);
+        for (i, d) in descs.iter().enumerate().skip(reused) {
+            spare.push(Self::new(spec, d, i)?);
+        }
+        Ok(spare)
     }
 }
 

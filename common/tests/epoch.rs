@@ -493,6 +493,12 @@ fn an_epoch_rebuilt_in_place_equals_a_new_one_and_a_bad_one_is_refused_unchanged
             p.rebuild(&spec, d, i).unwrap();
             assert_eq!(*p, PreparedEpoch::new(&spec, d, i).unwrap(), "{kind:?}");
         }
+        // A whole set in another's memory, longer or shorter than it.
+        let c = epochs(&spec, 4, TAG_TRAIN, 2, 5);
+        let grown = PreparedEpoch::all_in(&spec, &c, held.clone()).unwrap();
+        assert_eq!(grown, PreparedEpoch::all(&spec, &c).unwrap());
+        let shrunk = PreparedEpoch::all_in(&spec, &a[..2], grown).unwrap();
+        assert_eq!(shrunk, PreparedEpoch::all(&spec, &a[..2]).unwrap());
         let before = held[0].clone();
         let mut bad = b[2];
         bad.d_prime = -1.0;

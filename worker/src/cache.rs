@@ -118,9 +118,11 @@ impl PreparedCache {
         // Serial on purpose (the in-process pool prepares in parallel): a
         // rayon join inside `get_or_init` below could steal another
         // request's task on this thread, which would wait on the same cell.
-        let prepare =
-            || common::PreparedEpoch::all(exp.spec(), epochs).map_err(common::EvalError::from);
-        let cell = {
+        let prepare = |spare| {
+            common::PreparedEpoch::all_in(exp.spec(), epochs, spare)
+                .map_err(common::EvalError::from)
+        };
+        let (cell, evicted) = {
             let mut entries = self.entries.lock().unwrap_or_else(|p| p.into_inner());
             let found = entries
                 .iter()
@@ -131,13 +133,17 @@ impl PreparedCache {
             };
             let cell = entry.2.clone();
             entries.push_front(entry);
-            entries.truncate(self.capacity);
-            cell
+            (cell, self.evict(&mut entries))
         };
-        match cell.get_or_init(|| prepare().ok().map(Arc::new)) {
+        match cell.get_or_init(|| prepare(recycle(evicted)).ok().map(Arc::new)) {
             Some(prepared) => Ok(prepared.clone()),
-            None => prepare().map(Arc::new),
+            None => prepare(Vec::new()).map(Arc::new),
         }
+    }
+
+    /// The entries beyond the capacity, taken out of the cache.
+    fn evict(&self, entries: &mut std::collections::VecDeque<PreparedEntry>) -> Vec<PreparedEntry> {
+        entries.drain(self.capacity.min(entries.len())..).collect()
     }
 
     /// Prepare `epochs` of experiment `hash` ahead of the request that will
@@ -151,7 +157,7 @@ impl PreparedCache {
         exp: &Experiment,
         epochs: &[common::EpochDesc],
     ) -> bool {
-        let cell = {
+        let (cell, evicted) = {
             let mut entries = self.entries.lock().unwrap_or_else(|p| p.into_inner());
             if entries
                 .iter()
@@ -161,16 +167,28 @@ impl PreparedCache {
             }
             let cell = PreparedCell::default();
             entries.push_front((hash, epochs.to_vec(), cell.clone()));
-            entries.truncate(self.capacity);
-            cell
+            (cell, self.evict(&mut entries))
         };
         cell.get_or_init(|| {
-            common::PreparedEpoch::all(exp.spec(), epochs)
+            common::PreparedEpoch::all_in(exp.spec(), epochs, recycle(evicted))
                 .ok()
                 .map(Arc::new)
         });
         true
     }
+}
+
+/// The memory of an evicted set of epochs that nothing else holds any more
+/// (no request evaluates on it), for the next preparation to rebuild its
+/// epochs in; empty when there is none.
+fn recycle(evicted: Vec<PreparedEntry>) -> Vec<common::PreparedEpoch> {
+    evicted
+        .into_iter()
+        .find_map(|(_, _, cell)| {
+            let set = Arc::try_unwrap(cell).ok()?.into_inner().flatten()?;
+            Arc::try_unwrap(set).ok()
+        })
+        .unwrap_or_default()
 }
 
 #[cfg(test)]
@@ -195,6 +213,44 @@ mod prepared_tests {
         let other = cache.get_or_prepare(hash, &exp, &b).expect("prepare");
         assert!(!Arc::ptr_eq(&first, &other));
         assert_ne!(*first, *other);
+    }
+
+    #[test]
+    fn an_evicted_set_no_one_holds_is_rebuilt_in_place_and_a_held_one_is_left_alone() {
+        let spec = common::ExperimentSpec::default();
+        let exp = Experiment::new(spec.clone(), 1).expect("experiment");
+        let hash = ExperimentHash::of(&exp);
+        let descs = |g| common::epoch::epochs(&spec, 1, "t", g, 3);
+        let cache = PreparedCache::new(1);
+        // Evicted and no longer held: the next set lives in its memory
+        // (a longer epoch's: its noise table keeps that capacity, which a
+        // new table would not have).
+        let mut long_spec = spec.clone();
+        long_spec.epoch.steps = 300;
+        let long = Experiment::new(long_spec.clone(), 1).expect("experiment");
+        let long_descs = common::epoch::epochs(&long_spec, 1, "t", 0, 3);
+        let first = cache
+            .get_or_prepare(ExperimentHash::of(&long), &long, &long_descs)
+            .expect("prepare");
+        drop(first);
+        let second = cache
+            .get_or_prepare(hash, &exp, &descs(1))
+            .expect("prepare");
+        assert_eq!(second[0].noise.motor.capacity(), 300, "rebuilt in place");
+        assert_eq!(
+            *second,
+            common::PreparedEpoch::all(&spec, &descs(1)).expect("fresh")
+        );
+        // Evicted but still held (a request evaluating on it): left alone.
+        let before = (*second).clone();
+        assert!(cache.prefetch(hash, &exp, &descs(2)));
+        assert_eq!(*second, before);
+        let third = cache.get_or_prepare(hash, &exp, &descs(2)).expect("cached");
+        assert_eq!(third[0].noise.motor.capacity(), 200, "a new set");
+        assert_eq!(
+            *third,
+            common::PreparedEpoch::all(&spec, &descs(2)).expect("fresh")
+        );
     }
 
     #[test]
