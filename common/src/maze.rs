@@ -104,12 +104,7 @@ impl Maze {
 
     /// Geometry with an explicit east end.
     pub fn with_east_end(spec: &MazeSpec, d: f64, d_prime: f64, east_closed: bool) -> Self {
-        let empty = Rect {
-            x0: 0.0,
-            x1: 0.0,
-            y0: 0.0,
-            y1: 0.0,
-        };
+        // Placeholders: `rebuild` sets every field.
         let mut maze = Self {
             d,
             d_prime,
@@ -125,7 +120,7 @@ impl Maze {
             grid: WallGrid::default(),
             target: [0.0; 2],
             entry: [0.0; 2],
-            target_region: empty,
+            target_region: Rect::default(),
         };
         maze.rebuild(spec, d, d_prime, east_closed);
         maze

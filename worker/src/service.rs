@@ -100,21 +100,20 @@ fn handle(inner: &Arc<Inner>, req: wire::EvaluateRequest) -> Result<Vec<GenomeEv
     // The genomes' fit to the experiment is checked where the evaluation
     // builds their controllers (in parallel); an invalid genome is reported
     // named `genomes[i]`, before any result is sent.
+    let hash = req.experiment.hash();
     let prepared = if req.epochs.is_empty() {
         Err(common::EvalError::NoEpochs)
     } else {
-        inner
-            .prepared
-            .get_or_prepare(req.experiment.hash(), &exp, &req.epochs)
+        inner.prepared.get_or_prepare(hash, &exp, &req.epochs)
     };
-    let hash = req.experiment.hash();
     let next = Arc::new(req.next_epochs);
     // The next epochs are prepared as soon as a pool thread has nothing
     // left of this batch (see `evaluate_prepared_parallel_then`), or else
-    // once it is evaluated; whichever comes second finds them held.
+    // once it is evaluated: queued once, by whichever comes first.
+    let queued = std::sync::atomic::AtomicBool::new(false);
     let prefetch = || {
         let alone = inner.in_flight.load(Ordering::SeqCst) == 1;
-        if alone && !next.is_empty() {
+        if alone && !next.is_empty() && !queued.swap(true, Ordering::SeqCst) {
             let (ahead, exp, next) = (inner.clone(), exp.clone(), next.clone());
             inner.pool.spawn(move || {
                 if ahead.prepared.prefetch(hash, &exp, &next) {
