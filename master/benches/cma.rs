@@ -8,7 +8,9 @@
 //! the measurement, so its cost is amortised as in a real run. The state is
 //! warmed up for 20 generations first. `eigen/nalgebra/<n>` times one
 //! nalgebra symmetric eigendecomposition, `eigen/ours/<n>` CMA-ES's (the
-//! same bits, compiled for the CPU).
+//! same bits, compiled for the CPU). `gemm/<impl>/<shape>` times CMA-ES's
+//! two matrix products (throughput in multiply-adds), ours against
+//! nalgebra's (matrixmultiply, fused where the CPU can).
 
 use std::time::Duration;
 
@@ -16,6 +18,7 @@ use common::lockstep::Isa;
 use criterion::measurement::{Measurement, ValueFormatter};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use master::optim::cma::eigen::symmetric_eigen;
+use master::optim::cma::gemm::gemm_mat;
 use master::optim::cma::{CmaEs, CmaOptions, CovarianceMode};
 use master::optim::vickrey::positional;
 use master::optim::{CandidateId, Optimizer};
@@ -129,6 +132,28 @@ fn bench(c: &mut Criterion<CpuTime>) {
         });
         group.bench_with_input(BenchmarkId::new("ours", n), &n, |b, _| {
             b.iter(|| symmetric_eigen(Isa::detect(), spd.clone()))
+        });
+    }
+    group.finish();
+
+    // CMA-ES's two products for ESN-100 (n = 200): drawing its λ = 19
+    // samples (200 × 200 times 200 × 19) and the rank-μ update's first
+    // panel (200 × 50 from μ = 9 products, β ≠ 0).
+    let mut group = c.benchmark_group("gemm");
+    group.sample_size(10);
+    for &(m, n, k, beta, label) in &[
+        (200usize, 19usize, 200usize, 0.0, "sample_200x19x200"),
+        (200, 50, 9, 0.9, "rank_mu_200x50x9"),
+    ] {
+        let a = DMatrix::<f64>::from_fn(m, k, |i, j| ((i * 7 + j * 13) % 17) as f64 / 17.0);
+        let b = DMatrix::<f64>::from_fn(k, n, |i, j| ((i * 5 + j * 3) % 11) as f64 / 11.0);
+        let mut c = DMatrix::<f64>::from_element(m, n, 0.5);
+        group.throughput(Throughput::Elements((m * n * k) as u64));
+        group.bench_function(BenchmarkId::new("nalgebra", label), |bch| {
+            bch.iter(|| c.gemm(1.0, &a, &b, beta))
+        });
+        group.bench_function(BenchmarkId::new("ours", label), |bch| {
+            bch.iter(|| gemm_mat(Isa::detect(), beta, &mut c, &a, &b))
         });
     }
     group.finish();

@@ -14,12 +14,14 @@
 //! tiles of 8 rows (16 with AVX-512) by 4 columns kept in registers over the
 //! whole `k` loop: per product step, 8 (16) contiguous elements of a column
 //! of `A` (nalgebra's storage is column-major) times 4 broadcast elements of
-//! `B`, which the
-//! compiler vectorises without changing any element's arithmetic (each
-//! element still adds its own products one by one in `k` order; tested
-//! bitwise against that sum written out). It is compiled for AVX-512F, AVX2
-//! and the baseline and picked at run time, like the simulation's lanes,
-//! with the same results on all three (tested).
+//! `B` (copied once per panel of 4 columns into rows of 4, read in order),
+//! which the compiler vectorises without changing any element's arithmetic
+//! (each element still adds its own products one by one in `k` order;
+//! tested bitwise against that sum written out); rows left over take tiles
+//! of 8, 4 and 2 rows and then one. It is compiled for AVX-512F, AVX2 and
+//! the baseline and picked at run time, like the simulation's lanes, with
+//! the same results on all three (tested). `cargo bench -p master --bench
+//! cma -- gemm` times it against nalgebra's at CMA-ES's shapes.
 
 use common::lockstep::Isa;
 use nalgebra::DMatrix;
@@ -75,11 +77,24 @@ pub fn gemm(
         b: Cm,
     ) {
         let nt = n - n % NR;
-        for j0 in (0..nt).step_by(NR) {
-            panel::<MR, NR>((m, k), j0, beta, c, ldc, a, b);
+        if nt > 0 {
+            // One buffer for every panel's packed `B` (see `panel`).
+            let mut packed = vec![[0.0f64; NR]; k];
+            for j0 in (0..nt).step_by(NR) {
+                panel::<MR, NR>((m, k), j0, beta, c, ldc, a, b, &mut packed);
+            }
         }
-        for j0 in nt..n {
-            panel::<MR, 1>((m, k), j0, beta, c, ldc, a, b);
+        // The last columns as one narrower panel (CMA-ES's λ = 19 at
+        // n = 200 leaves three).
+        let d = (m, k);
+        match n - nt {
+            0 => {}
+            1 => panel::<MR, 1>(d, nt, beta, c, ldc, a, b, &mut vec![[0.0; 1]; k]),
+            2 => panel::<MR, 2>(d, nt, beta, c, ldc, a, b, &mut vec![[0.0; 2]; k]),
+            _ => {
+                debug_assert_eq!(n - nt, 3, "NR is 4");
+                panel::<MR, 3>(d, nt, beta, c, ldc, a, b, &mut vec![[0.0; 3]; k])
+            }
         }
     }
     /// The tile for the instruction set: 16 × 4 with AVX-512 (eight
@@ -115,7 +130,12 @@ pub fn gemm(
 }
 
 /// Columns `j0..j0 + N` of `C`, all `m` rows: `MR`-row tiles, then the
-/// remaining rows one at a time.
+/// remaining rows in tiles of 8, 4 and 2 rows (each still a vector
+/// operation per product step), and a last row alone. `B`'s `k × N` block
+/// is first copied into `packed` row by row (`packed[p][jj] = B[p, j0 +
+/// jj]`), which every tile of the panel then reads in order: no bounds
+/// checks or scattered column pointers in the product loop.
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn panel<const MR: usize, const N: usize>(
     (m, k): (usize, usize),
@@ -125,28 +145,50 @@ fn panel<const MR: usize, const N: usize>(
     ldc: usize,
     a: Cm<'_>,
     b: Cm<'_>,
+    packed: &mut [[f64; N]],
 ) {
+    let packed = &mut packed[..k];
+    for (p, row) in packed.iter_mut().enumerate() {
+        for (jj, v) in row.iter_mut().enumerate() {
+            *v = b.data[p + (j0 + jj) * b.ld];
+        }
+    }
+    let packed = &*packed;
     let mt = m - m % MR;
     for i0 in (0..mt).step_by(MR) {
-        tile::<MR, N>((i0, j0, k), beta, c, ldc, a, b);
+        tile::<MR, N>((i0, j0), beta, c, ldc, a, packed);
     }
-    for i0 in mt..m {
-        tile::<1, N>((i0, j0, k), beta, c, ldc, a, b);
+    let mut i0 = mt;
+    if MR > 8 && m - i0 >= 8 {
+        tile::<8, N>((i0, j0), beta, c, ldc, a, packed);
+        i0 += 8;
+    }
+    if MR > 4 && m - i0 >= 4 {
+        tile::<4, N>((i0, j0), beta, c, ldc, a, packed);
+        i0 += 4;
+    }
+    if MR > 2 && m - i0 >= 2 {
+        tile::<2, N>((i0, j0), beta, c, ldc, a, packed);
+        i0 += 2;
+    }
+    if i0 < m {
+        tile::<1, N>((i0, j0), beta, c, ldc, a, packed);
     }
 }
 
 /// `C[i0.., j0..]` (an `R × N` block) `← β C + A[i0.., ..k] B[..k, j0..]`,
-/// each element `β c` (or `+0` when `β = 0`) plus its products in `k`
-/// order, the block in registers throughout. The caller keeps the block
-/// inside the shapes `gemm` checked.
+/// with `B`'s block packed by rows (`packed`, `k` of them), each element
+/// `β c` (or `+0` when `β = 0`) plus its products in `k` order, the block
+/// in registers throughout. The caller keeps the block inside the shapes
+/// `gemm` checked.
 #[inline(always)]
 fn tile<const R: usize, const N: usize>(
-    (i0, j0, k): (usize, usize, usize),
+    (i0, j0): (usize, usize),
     beta: f64,
     c: &mut [f64],
     ldc: usize,
     a: Cm<'_>,
-    b: Cm<'_>,
+    packed: &[[f64; N]],
 ) {
     let mut acc = [[0.0f64; R]; N];
     if beta != 0.0 {
@@ -157,10 +199,14 @@ fn tile<const R: usize, const N: usize>(
             }
         }
     }
-    for p in 0..k {
-        let ap: &[f64; R] = a.data[i0 + p * a.ld..][..R].try_into().expect("R rows");
+    // Column `p` of `A` from row `i0` on, for `p` in `0..k` (`packed`'s
+    // length): `A`'s slice holds `(k - 1) ld + m` elements (checked; none
+    // when `k = 0`).
+    let a_from = a.data.get(i0..).unwrap_or(&[]);
+    for (a_col, bp) in a_from.chunks(a.ld).zip(packed) {
+        let ap: &[f64; R] = a_col[..R].try_into().expect("R rows");
         for (jj, col) in acc.iter_mut().enumerate() {
-            let bpj = b.data[p + (j0 + jj) * b.ld];
+            let bpj = bp[jj];
             for (v, &ai) in col.iter_mut().zip(ap) {
                 *v += ai * bpj;
             }
@@ -248,10 +294,21 @@ mod tests {
     #[test]
     fn gemm_is_bitwise_the_documented_sum_on_tiles_and_edges() {
         // Shapes with full tiles, partial ones in rows and columns, and
-        // fewer rows or columns than a tile; C starts with a NaN, which
-        // `β = 0` must ignore.
+        // fewer rows or columns than a tile; row remainders that take every
+        // narrower tile (31 = 16 + 8 + 4 + 2 + 1, and 3 × 8 + 4 + 2 + 1 for
+        // AVX2's 8-row tiles; 30; 13 = 8 + 4 + 1); C starts with a NaN,
+        // which `β = 0` must ignore.
         let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(6);
-        for &(m, n, k) in &[(200, 19, 200), (16, 8, 3), (9, 5, 7), (3, 2, 4), (8, 4, 1)] {
+        for &(m, n, k) in &[
+            (200, 19, 200),
+            (16, 8, 3),
+            (9, 5, 7),
+            (3, 2, 4),
+            (8, 4, 1),
+            (31, 6, 5),
+            (30, 4, 2),
+            (13, 9, 11),
+        ] {
             let a = random(&mut r, m, k);
             let b = random(&mut r, k, n);
             let mut c0 = random(&mut r, m, n);

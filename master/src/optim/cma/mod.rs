@@ -42,7 +42,7 @@
 //! ```
 
 pub mod eigen;
-mod gemm;
+pub mod gemm;
 pub mod options;
 pub mod params;
 pub mod restart;
