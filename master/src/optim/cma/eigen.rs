@@ -222,13 +222,21 @@ fn tridiagonalize(isa: Isa, a: &mut [f64], dim: usize) -> Vec<f64> {
             }
         }
         let d = dot(isa, axis, p);
-        // M ← M - p axisᵀ - axis pᵀ + 2 d axis axisᵀ, lower triangle
-        // (nalgebra's three `hegerc`, one after the other).
+        // M ← M - p axisᵀ - axis pᵀ + 2 d axis axisᵀ, lower triangle:
+        // nalgebra's three `hegerc` one after the other, each an `axpy` per
+        // column, `col ← (α y_j) x + col`. Every element gets the three
+        // updates in that order whichever way they are interleaved, so
+        // they run column by column, all three on each element at once:
+        // one pass over the triangle instead of three.
         let p = &*p;
-        for (alpha, x, y) in [(-1.0, p, axis), (-1.0, axis, p), (d * 2.0, axis, axis)] {
-            for j in 0..len {
-                let col = &mut block[blk(j) + j..blk(j) + len];
-                axpy(col, alpha * y[j], &x[j..]);
+        let two_d = d * 2.0;
+        for j in 0..len {
+            let col = &mut block[blk(j) + j..blk(j) + len];
+            let (s_p, s_axis_p, s_axis) = (-1.0 * axis[j], -1.0 * p[j], two_d * axis[j]);
+            for ((e, &pk), &vk) in col.iter_mut().zip(&p[j..]).zip(&axis[j..]) {
+                *e += s_p * pk;
+                *e += s_axis_p * vk;
+                *e += s_axis * vk;
             }
         }
     }
