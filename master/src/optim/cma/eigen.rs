@@ -232,6 +232,9 @@ fn tridiagonalize(isa: Isa, a: &mut [f64], dim: usize) -> Vec<f64> {
         let two_d = d * 2.0;
         for j in 0..len {
             let col = &mut block[blk(j) + j..blk(j) + len];
+            // nalgebra's `α y_j` with α = -1, kept a product (the same bits
+            // as a negation for every number, and nalgebra's for NaN too).
+            #[allow(clippy::neg_multiply)]
             let (s_p, s_axis_p, s_axis) = (-1.0 * axis[j], -1.0 * p[j], two_d * axis[j]);
             for ((e, &pk), &vk) in col.iter_mut().zip(&p[j..]).zip(&axis[j..]) {
                 *e += s_p * pk;

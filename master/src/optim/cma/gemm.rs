@@ -86,15 +86,13 @@ pub fn gemm(
         }
         // The last columns as one narrower panel (CMA-ES's λ = 19 at
         // n = 200 leaves three).
+        const { assert!(NR == 4, "the leftover panels below are for NR = 4") };
         let d = (m, k);
         match n - nt {
             0 => {}
             1 => panel::<MR, 1>(d, nt, beta, c, ldc, a, b, &mut vec![[0.0; 1]; k]),
             2 => panel::<MR, 2>(d, nt, beta, c, ldc, a, b, &mut vec![[0.0; 2]; k]),
-            _ => {
-                debug_assert_eq!(n - nt, 3, "NR is 4");
-                panel::<MR, 3>(d, nt, beta, c, ldc, a, b, &mut vec![[0.0; 3]; k])
-            }
+            _ => panel::<MR, 3>(d, nt, beta, c, ldc, a, b, &mut vec![[0.0; 3]; k]),
         }
     }
     /// The tile for the instruction set: 16 × 4 with AVX-512 (eight
