@@ -481,6 +481,13 @@ impl<'a> EsnState<'a> {
     fn update_by<const R: usize, const WIDTH: usize>(&mut self, sensors: &[Lanes; N_SENSORS]) {
         const { assert!(ROWS.is_multiple_of(R)) };
         let t = self.t;
+        // With AVX-512's 32 registers, each pass takes the `tanh`s of its
+        // sums while they are still in registers (and the divider works
+        // beside the next pass's additions): 5-10% off a still ESN-100
+        // evaluation on a Zen 5. AVX2 and the baseline take them in a pass
+        // of their own, below. Either way each row gets the same `tanh` of
+        // the same sum: bitwise the same.
+        let in_registers = self.isa == Isa::Avx512;
         if let Some(a) = t.magnitude {
             let n = t.n;
             let (pos, neg) = self.ax.split_at_mut(n);
@@ -503,9 +510,13 @@ impl<'a> EsnState<'a> {
                     // A group's rows fill its slots in order: none left.
                     break;
                 }
-                let acc = self.sums::<R, WIDTH>(g, r0, sensors);
-                // The sums first (an unused slot's sum is dropped), then
-                // the `tanh`s below.
+                let mut acc = self.sums::<R, WIDTH>(g, r0, sensors);
+                if in_registers {
+                    for a in &mut acc {
+                        *a = tanh_first::<WIDTH>(a);
+                    }
+                }
+                // An unused slot's sum is dropped.
                 let out = self.sums_out();
                 for (&row, a) in g.rows[r0..r0 + R].iter().zip(&acc) {
                     if let Some(out) = out.get_mut(row as usize) {
@@ -514,12 +525,14 @@ impl<'a> EsnState<'a> {
                 }
             }
         }
-        // `tanh` row by row in a pass of its own: evaluated beside the
-        // eight sums, its constants and chains outgrew AVX2's sixteen
-        // registers and spilled to the stack; rows are independent, so the
-        // CPU still overlaps them.
-        for v in &mut self.sums_out()[..t.n] {
-            v.0 = tanh_first::<WIDTH>(&v.0);
+        if !in_registers {
+            // `tanh` row by row in a pass of its own: evaluated beside
+            // the eight sums, its constants and chains outgrew AVX2's
+            // sixteen registers and spilled to the stack; rows are
+            // independent, so the CPU still overlaps them.
+            for v in &mut self.sums_out()[..t.n] {
+                v.0 = tanh_first::<WIDTH>(&v.0);
+            }
         }
         if !self.next.is_empty() {
             std::mem::swap(&mut self.x, &mut self.next);
