@@ -483,7 +483,7 @@ impl<'a> EsnState<'a> {
         let t = self.t;
         // With AVX-512's 32 registers, each pass takes the `tanh`s of its
         // sums while they are still in registers (and the divider works
-        // beside the next pass's additions): 5-10% off a still ESN-100
+        // beside the next pass's additions): 5-11% off a still ESN-100
         // evaluation on a Zen 5. AVX2 and the baseline take them in a pass
         // of their own, below. Either way each row gets the same `tanh` of
         // the same sum: bitwise the same.
