@@ -526,10 +526,11 @@ impl<'a> EsnState<'a> {
             }
         }
         if !in_registers {
-            // `tanh` row by row in a pass of its own: evaluated beside
-            // the eight sums, its constants and chains outgrew AVX2's
-            // sixteen registers and spilled to the stack; rows are
-            // independent, so the CPU still overlaps them.
+            // `tanh` row by row in a pass of its own: beside eight rows'
+            // sums it spilled AVX2's sixteen registers, and beside the
+            // four rows of today's passes it is still 6-10% slower on a
+            // Zen 3 (docs/performance.md); rows are independent, so the
+            // CPU still overlaps them.
             for v in &mut self.sums_out()[..t.n] {
                 v.0 = tanh_first::<WIDTH>(&v.0);
             }
